@@ -1,0 +1,1 @@
+"""Shared quadrotor model: what every package of the estimation-aware stack builds on (ROS-free)."""

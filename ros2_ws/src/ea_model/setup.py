@@ -1,0 +1,27 @@
+"""ament_python package ea_model (also installable with plain pip)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "ea_model"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    package_data={PACKAGE: ["data/*.csv"]},
+    zip_safe=True,
+    maintainer="EA control maintainers",
+    maintainer_email="maintainers@ea-control.invalid",
+    description="Shared quadrotor model: parameters, rotations, dynamics, Jacobians, integrator, mixer, actuator lag (ROS-free).",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": []},
+)

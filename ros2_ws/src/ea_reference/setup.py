@@ -1,0 +1,26 @@
+"""ament_python package ea_reference (also installable with plain pip)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "ea_reference"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="EA control maintainers",
+    maintainer_email="maintainers@ea-control.invalid",
+    description="Flat-output references (lemniscate, hover, lateral step) and the reference node.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": ['ea_reference = ea_reference.reference_node:main',]},
+)
