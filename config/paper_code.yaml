@@ -74,6 +74,8 @@
       step_velocity_mps: 5.0           # lateral_step: v_ref,y
       step_start_s: 2.0
       step_duration_s: 2.0
+      step_rise_s: 0.5                 # C^4 smoothing of each velocity edge [s] (a true step is not flyable)
+      yaw_mode: tangent                # lemniscate yaw: tangent (to the horizontal velocity) | zero
 
     controller:
       mode: baseline                   # baseline | ea (settable in flight)
@@ -86,7 +88,7 @@
         linear_acceleration_budget: 25.0
         angular_acceleration_budget: [10.0, 10.0, 150.0]
       flatness:
-        position_gain: [4.0, 4.0, 4.0]       # 1/s^2
-        velocity_gain: [4.0, 4.0, 4.0]       # 1/s
-        attitude_gain: [150.0, 150.0, 60.0]  # 1/s^2
-        rate_gain: [25.0, 25.0, 15.0]        # 1/s
+        position_gain: [3.0, 3.0, 3.0]       # 1/s^2 (omega_n 1.73 rad/s with velocity_gain)
+        velocity_gain: [3.0, 3.0, 3.0]       # 1/s   (zeta 0.87)
+        attitude_gain: [200.0, 200.0, 25.0]  # 1/s^2 (roll/pitch omega_n 14.1 rad/s, 8x position)
+        rate_gain: [25.0, 25.0, 10.0]        # 1/s   (roll/pitch zeta 0.88; yaw omega_n 5, zeta 1)

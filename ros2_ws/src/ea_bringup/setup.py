@@ -21,6 +21,5 @@ setup(
     maintainer_email="maintainers@ea-control.invalid",
     description="Closed-loop composition, bag recording, scoring and replay for the estimation-aware stack.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": ['recorder = ea_bringup.recorder_node:main',]},
 )

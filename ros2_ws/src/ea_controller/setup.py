@@ -21,6 +21,5 @@ setup(
     maintainer_email="maintainers@ea-control.invalid",
     description="INDI and estimation-aware INDI controller (baseline/EA) and its node.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": ['ea_controller = ea_controller.controller_node:main',]},
 )

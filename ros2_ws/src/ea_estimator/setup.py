@@ -21,6 +21,5 @@ setup(
     maintainer_email="maintainers@ea-control.invalid",
     description="Error-state EKF over the ea_model dynamics and its Odometry node.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": ['ea_estimator = ea_estimator.estimator_node:main',]},
 )

@@ -20,8 +20,7 @@ setup(
     zip_safe=True,
     maintainer="EA control maintainers",
     maintainer_email="maintainers@ea-control.invalid",
-    description="Shared quadrotor model: parameters, rotations, dynamics, Jacobians, integrator, mixer, actuator lag (ROS-free).",
+    description="Shared quadrotor model: parameters, rotations, dynamics, Jacobians, RK4, mixer, lag (ROS-free).",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": []},
 )

@@ -21,6 +21,5 @@ setup(
     maintainer_email="maintainers@ea-control.invalid",
     description="Flat-output references (lemniscate, hover, lateral step) and the reference node.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": ['ea_reference = ea_reference.reference_node:main',]},
 )

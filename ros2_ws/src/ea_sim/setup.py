@@ -21,6 +21,5 @@ setup(
     maintainer_email="maintainers@ea-control.invalid",
     description="Simulated quadrotor plant, sensors and the lockstep simulation node that owns /clock.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": ['ea_sim = ea_sim.sim_node:main',]},
 )

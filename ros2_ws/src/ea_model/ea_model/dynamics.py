@@ -12,7 +12,7 @@ import numpy as np
 
 from ea_model.mixer import effective_wrench
 from ea_model.params import VehicleParams
-from ea_model.rotations import quat_to_rotmat
+from ea_model.rotations import cross, quat_to_rotmat
 from ea_model.state import POS, QUAT, RATE, STATE_DIM, VEL
 
 
@@ -63,7 +63,7 @@ def state_derivative(x: np.ndarray, u: np.ndarray, params: VehicleParams) -> np.
     inertia = params.inertia_matrix
     out = np.empty(STATE_DIM)
     out[POS] = rotation @ velocity  # eq:trans_kin
-    out[VEL] = rotation.T @ params.gravity_world - np.cross(rates, velocity) + force / params.mass
+    out[VEL] = rotation.T @ params.gravity_world - cross(rates, velocity) + force / params.mass
     w, qx, qy, qz = q
     p, r_q, r = rates
     out[QUAT] = 0.5 * np.array([  # eq:quat_kinematics, q ⊙ (0, omega)
@@ -72,7 +72,7 @@ def state_derivative(x: np.ndarray, u: np.ndarray, params: VehicleParams) -> np.
         w * r_q - qx * r + qz * p,
         w * r + qx * r_q - qy * p,
     ])
-    out[RATE] = params.inertia_inverse @ (-np.cross(rates, inertia @ rates) + torque)
+    out[RATE] = params.inertia_inverse @ (-cross(rates, inertia @ rates) + torque)
     return out
 
 

@@ -48,11 +48,37 @@ def rotor_thrusts_to_wrench(thrusts: np.ndarray, params: VehicleParams) -> np.nd
     return _allocation(params)[0] @ thrusts
 
 
+def _largest_feasible_fraction(base: np.ndarray, step: np.ndarray, upper: float) -> float:
+    """Largest s in [0, 1] with base + s step inside [0, upper] rotor by rotor (base is inside)."""
+    fraction = 1.0
+    for b, d in zip(base, step, strict=True):
+        if d > 1e-15 and b + d > upper:
+            fraction = min(fraction, (upper - b) / d)
+        elif d < -1e-15 and b + d < 0.0:
+            fraction = min(fraction, -b / d)
+    return max(fraction, 0.0)
+
+
 def saturate_wrench(wrench: np.ndarray, params: VehicleParams) -> np.ndarray:
-    """The wrench the rotors can deliver: each rotor thrust clipped to [0, k_T Omega_max^2]."""
+    """The wrench the rotors can deliver, rotor thrusts kept in [0, k_T Omega_max^2].
+
+    Feasible wrenches pass unchanged. Otherwise authority is shared by priority, as flight stacks
+    do: collective thrust first (clipped to [0, 4 T_max]), then the roll/pitch torque (scaled along
+    its direction), then yaw torque (scaled) with whatever margin is left, so a yaw demand never
+    costs lift or attitude control.
+    """
     allocation, inverse = _allocation(params)
-    thrusts = np.clip(inverse @ wrench, 0.0, params.max_rotor_thrust)
-    return allocation @ thrusts
+    upper = params.max_rotor_thrust
+    thrusts = inverse @ wrench
+    if np.all(thrusts >= 0.0) and np.all(thrusts <= upper):
+        return np.array(wrench, dtype=float)
+    collective = min(max(float(wrench[0]), 0.0), 4.0 * upper)
+    base = np.full(4, 0.25 * collective)
+    roll_pitch = inverse @ np.array([0.0, wrench[1], wrench[2], 0.0])
+    base = base + _largest_feasible_fraction(base, roll_pitch, upper) * roll_pitch
+    yaw = inverse @ np.array([0.0, 0.0, 0.0, wrench[3]])
+    base = base + _largest_feasible_fraction(base, yaw, upper) * yaw
+    return allocation @ np.clip(base, 0.0, upper)
 
 
 def is_saturated(wrench: np.ndarray, params: VehicleParams, tolerance: float = 1e-9) -> bool:

@@ -1,0 +1,64 @@
+"""The estimation-awareness term Δ(η) of EA-INDI (paper, "Architecture and Mechanism").
+
+Σ is the 6x6 estimation-error covariance of the acceleration-row states (v^B, ω^B), in that
+order and in the body frame `base_link`: exactly ``nav_msgs/Odometry.twist.covariance`` (row
+major) as the estimator publishes it, so the controller needs nothing else from the estimator.
+
+Σ̄ = D^-1/2 Σ D^-1/2 is its correlation matrix (unit diagonal). Δ = (I - Σ̄) ẋ̂ therefore has
+no diagonal part: Δ = -offdiag(Σ̄) ẋ̂. It vanishes when the estimation errors are uncorrelated
+(Σ diagonal, whatever the variances) and grows with the cross-correlations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _as_covariance(sigma: np.ndarray) -> np.ndarray:
+    cov = np.asarray(sigma, dtype=float)
+    if cov.ndim == 1 and cov.size in (9, 36):  # a flat row-major message array
+        n = 3 if cov.size == 9 else 6
+        cov = cov.reshape(n, n)
+    if cov.ndim != 2 or cov.shape[0] != cov.shape[1]:
+        raise ValueError(f"covariance must be a square matrix; got shape {cov.shape}")
+    if not np.all(np.isfinite(cov)):
+        bad = np.argwhere(~np.isfinite(cov))[0]
+        raise ValueError(
+            f"covariance: entry [{bad[0]}, {bad[1]}] = {float(cov[bad[0], bad[1]])!r} is not finite"
+        )
+    variances = np.diag(cov)
+    for index, variance in enumerate(variances):
+        if not variance > 0.0:
+            raise ValueError(
+                f"covariance: variance [{index}, {index}] = {float(variance)!r} must be positive "
+                "(a zero or negative variance has no correlation coefficient)"
+            )
+    return cov
+
+
+def correlation_matrix(sigma: np.ndarray) -> np.ndarray:
+    """Σ̄ = D^-1/2 Σ D^-1/2 with D = diag(Σ).
+
+    Raises ValueError, naming the entry, for a non-finite entry or a variance that is zero or
+    negative; the result is never NaN. For a valid (symmetric positive semi-definite) Σ the
+    result is symmetric with unit diagonal and entries in [-1, 1].
+    """
+    cov = _as_covariance(sigma)
+    inv_std = 1.0 / np.sqrt(np.diag(cov))
+    corr = inv_std[:, None] * cov * inv_std[None, :]  # eq:corr
+    np.fill_diagonal(corr, 1.0)  # exactly 1, not 1 ± rounding
+    return corr
+
+
+def awareness_from_correlation(corr: np.ndarray, xdot_hat: np.ndarray) -> np.ndarray:
+    """Δ = (I - Σ̄) ẋ̂ for an already computed correlation matrix Σ̄."""
+    return xdot_hat - corr @ xdot_hat  # eq:EA_act
+
+
+def awareness_term(sigma: np.ndarray, xdot_hat: np.ndarray) -> np.ndarray:
+    """Δ(η) = (I - Σ̄) ẋ̂ (eq:EA_act, with Σ̄ of eq:corr); ẋ̂ = (v̇^B, ω̇^B) from the model."""
+    xdot = np.asarray(xdot_hat, dtype=float)
+    corr = correlation_matrix(sigma)
+    if corr.shape[0] != xdot.shape[0]:
+        raise ValueError(f"covariance is {corr.shape[0]}x{corr.shape[0]} but ẋ̂ has {xdot.shape[0]} rows")
+    return awareness_from_correlation(corr, xdot)

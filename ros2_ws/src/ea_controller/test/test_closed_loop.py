@@ -1,0 +1,106 @@
+"""Closed loop with the exact state (x̂ = x) on the ea_model plant (RK4 + actuator lag)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from ea_controller.config import ControllerConfig
+from ea_controller.indi import controller_init, controller_step
+from ea_controller.virtual_input import lqr_gain
+from ea_model.integrator import propagate
+from ea_model.rotations import quat_from_euler_zyx
+from ea_model.state import make_state, to_euler_state
+
+
+def simulate(params, cfg, x0, reference, duration, dt, sigma=None):
+    """Plant and controller with x̂ = x; the controller's actuator model starts at the plant's.
+
+    Returns (times, Euler 12-states, position errors, times of the saturated steps).
+    """
+    x = x0.copy()
+    ref0 = reference(0.0)
+    u_act = np.array([ref0.thrust, 0.0, 0.0, 0.0])
+    state = controller_init(u_act, cfg.mode)
+    gain = lqr_gain(cfg.lqr)
+    times, states, errors, saturated = [], [], [], []
+    for k in range(round(duration / dt)):
+        t = k * dt
+        u_cmd, state, diagnostics = controller_step(state, x, sigma, reference(t), cfg, params, dt, gain)
+        if diagnostics.saturated:
+            saturated.append(t)
+        x, u_act = propagate(x, u_act, u_cmd, dt, params)
+        np.testing.assert_allclose(state.u_act, u_act, rtol=0, atol=1e-12)  # the model is exact here
+        times.append(t + dt)
+        states.append(to_euler_state(x))
+        errors.append(x[0:3] - reference(t + dt).position)
+    return np.array(times), np.array(states), np.array(errors), saturated
+
+
+def test_flatness_recovers_hover_without_overshoot(params, make_hover):
+    target = make_hover(position=(0.0, 0.0, 1.0))
+    x0 = make_state(np.array([1.0, -0.5, 1.3]), np.array([0.2, 0.0, -0.1]),
+                    quat_from_euler_zyx(np.array([0.05, -0.04, 0.03])), np.array([0.1, -0.1, 0.05]))
+    _, states, errors, saturated = simulate(
+        params, ControllerConfig(), x0, lambda t: target, duration=6.0, dt=1e-3
+    )
+    # The 1 m step asks for a ~0.3 rad tilt at once: the rotors saturate only in that first transient.
+    assert max(saturated) < 0.1
+    initial = np.array([1.0, -0.5, 0.3])
+    # Position loop ω_n = 2 rad/s, ζ = 1: no overshoot beyond a few percent of the initial offset.
+    for axis in range(3):
+        overshoot = np.max(-np.sign(initial[axis]) * errors[:, axis])
+        assert overshoot < 0.05 * abs(initial[axis]), f"axis {axis} overshoots by {overshoot:.3f} m"
+    assert np.linalg.norm(errors[-1]) < 5e-3
+    assert np.max(np.abs(states[-1, 6:12])) < 1e-2  # level, yaw 0, at rest
+    # Attitude much faster than position: the tilt and rates stay small.
+    assert np.max(np.abs(states[:, 6:8])) < 0.35
+
+
+def test_flatness_tracks_a_fast_lemniscate(params, make_lemniscate):
+    lem = make_lemniscate(period=10.0)
+    _, _, errors, saturated = simulate(params, ControllerConfig(), lem(0.0).state13(), lem, 2.0, 1e-3)
+    assert not saturated
+    assert np.max(np.linalg.norm(errors, axis=1)) < 0.03
+
+
+def test_ea_with_uncorrelated_covariance_flies_the_nominal_trajectory(params, make_hover):
+    target = make_hover(position=(0.0, 0.0, 1.0))
+    x0 = make_state(np.array([0.3, -0.2, 1.1]), np.zeros(3), quat_from_euler_zyx(np.zeros(3)), np.zeros(3))
+    base = simulate(params, ControllerConfig(), x0, lambda t: target, 0.5, 1e-3)
+    ea_cfg = dataclasses.replace(ControllerConfig(), mode="ea")
+    sigma = np.diag([1e-2, 2e-2, 3e-3, 1e-4, 1e-4, 1e-5])
+    aware = simulate(params, ea_cfg, x0, lambda t: target, 0.5, 1e-3, sigma=sigma)
+    np.testing.assert_array_equal(aware[1], base[1])
+
+
+def test_lqr_regulates_altitude_but_not_lateral_position(params, make_hover):
+    """Public-code law: z and attitude feedback only. (dt = 0.2 ms: see the yaw test below.)"""
+    target = make_hover(position=(0.0, 0.0, 1.0))
+    tilt = quat_from_euler_zyx(np.array([0.002, -0.002, 0.0]))
+    x0 = make_state(np.array([1.0, -0.5, 1.1]), np.zeros(3), tilt, np.zeros(3))
+    cfg = dataclasses.replace(ControllerConfig(), virtual_input="lqr")
+    _, states, errors, saturated = simulate(params, cfg, x0, lambda t: target, 1.0, 2e-4)
+    assert not saturated
+    # z: poles of s^2 + 34.3 s + 33.3 at -1 and -33 rad/s: after 1 s the error is ~ e^-1 of 0.1 m.
+    assert 0.02 < errors[-1, 2] < 0.05
+    assert np.all(np.diff(errors[:, 2]) <= 1e-12)  # overdamped: monotone
+    assert np.max(np.abs(states[-1, 6:8])) < 0.002  # attitude decays
+    # Lateral position is not fed back: with tilt ~ 1e-3 rad it drifts only by the tilt's push.
+    assert np.all(np.abs(errors[-1, 0:2] - (1.0, -0.5)) < 0.02)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "public-code LQR weights give K_ω,z ≈ 3001 1/s: with the 5 ms actuator lag sampled at 1 kHz the "
+    "yaw loop (poles ≈ -100 ± 770j rad/s in continuous time) is unstable (spectral radius ≈ 1.04) "
+    "and limit-cycles in rotor saturation"
+))
+def test_lqr_yaw_loop_is_stable_at_one_kilohertz(params, make_hover):
+    target = make_hover(position=(0.0, 0.0, 1.0))
+    x0 = make_state(np.array([0.0, 0.0, 1.0]), np.zeros(3), quat_from_euler_zyx(np.array([0.0, 0.0, 1e-4])),
+                    np.zeros(3))
+    cfg = dataclasses.replace(ControllerConfig(), virtual_input="lqr")
+    _, states, _, saturated = simulate(params, cfg, x0, lambda t: target, 1.0, 1e-3)
+    assert not saturated
+    assert np.max(np.abs(states[-200:, 11])) < 1e-4

@@ -1,0 +1,58 @@
+"""Estimator parameters (section ``estimator`` of config/*.yaml).
+
+The defaults mirror ``config/paper_text.yaml``. Build from a params file with
+``from_params(EstimatorConfig, flat, "estimator.")``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ea_model.config import ConfigError, spec
+
+GROUPS = 4
+"""Error-coordinate groups of three: position, body velocity, attitude, body rates."""
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Process noise, initial uncertainty and innovation gate of the error-state EKF.
+
+    ``process_noise_std`` is per *step* (per call of ``ekf_predict``), in the same error groups
+    and with the same convention as the plant's ``sim.process_noise_std`` (x <- x ⊕ w after the
+    integration step), so that Q = diag(std^2) matches the plant when the two agree.
+    """
+
+    process_noise_std: tuple[float, ...] = spec(
+        (1.0e-6, 1.0e-4, 1.0e-6, 1.0e-4),
+        "per-step process noise std Q^(1/2) for (position [m], velocity [m/s], attitude [rad], "
+        "rates [rad/s])",
+        minimum=0.0, length=GROUPS, read_only=False,
+    )
+    initial_std: tuple[float, ...] = spec(
+        (0.05, 0.02, 0.005, 0.005),
+        "initial std P0^(1/2) for (position [m], velocity [m/s], attitude [rad], rates [rad/s])",
+        minimum=0.0, exclusive_minimum=True, length=GROUPS,
+    )
+    gating_enabled: bool = spec(True, "reject measurements whose innovation fails the chi-square gate",
+                                read_only=False)
+    gate_probability: float = spec(
+        0.9999, "chi-square gate probability per sensor (threshold chi2.ppf(p, dof)); in (0, 1)",
+        minimum=0.0, exclusive_minimum=True, maximum=1.0, read_only=False,
+    )
+
+    def __post_init__(self) -> None:
+        """Re-check what ``spec`` cannot express (open upper bound of p) and direct construction."""
+        for name, strict in (("process_noise_std", False), ("initial_std", True)):
+            values = getattr(self, name)
+            if len(values) != GROUPS:
+                raise ConfigError(f"estimator.{name} has {len(values)} elements; expected {GROUPS}")
+            for i, v in enumerate(values):
+                if not math.isfinite(v) or v < 0.0 or (strict and v == 0.0):
+                    bound = "> 0" if strict else ">= 0"
+                    raise ConfigError(f"estimator.{name}[{i}] = {v!r}: expected a finite value {bound}")
+        if not 0.0 < self.gate_probability < 1.0:
+            raise ConfigError(
+                f"estimator.gate_probability = {self.gate_probability!r}: expected a value in (0, 1)"
+            )

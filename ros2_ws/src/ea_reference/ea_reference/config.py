@@ -1,0 +1,112 @@
+"""Typed, validated parameters of the reference generator (section ``reference`` of config/*.yaml).
+
+Build it from a flat ROS parameter dictionary with
+``ea_model.config.from_params(ReferenceConfig, flat, "reference.")``. Every field is also
+validated on direct construction (``ReferenceConfig(period_s=-1)`` raises
+:class:`ea_model.config.ConfigError` naming ``reference.period_s``), and the cross-field rules
+that a single range cannot express are checked in ``__post_init__``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from ea_model.config import ConfigError, check_value, spec
+
+PREFIX = "reference."
+KINDS = ("lemniscate", "hover", "lateral_step")
+STARTS = ("on_reference", "from_hover")
+YAW_MODES = ("tangent", "zero")
+
+_SOURCE = "ReferenceConfig"
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """What reference to fly (paper sections "Baseline Analysis" and "Awareness Analysis").
+
+    Defaults mirror ``config/paper_text.yaml``. ``step_rise_s`` and ``yaw_mode`` are additions of
+    this package (not in the paper): the paper's lateral velocity *step* is smoothed over
+    ``step_rise_s`` so that its acceleration is not a Dirac, and ``yaw_mode`` picks the heading.
+    """
+
+    kind: str = spec(
+        "lemniscate",
+        "reference kind: tilted lemniscate (Baseline Analysis), hover at the center, or the lateral "
+        "velocity step of the Awareness Analysis",
+        choices=KINDS,
+    )
+    period_s: float = spec(
+        20.0, "lemniscate period T [s] (ignored if mean_speed_mps > 0)", minimum=0.0, exclusive_minimum=True
+    )
+    mean_speed_mps: float = spec(
+        0.0, "lemniscate mean speed v_xi = arc length / T [m/s]; > 0 overrides period_s", minimum=0.0
+    )
+    amplitude: tuple[float, ...] = spec(
+        (5.0, 2.5, 2.5),
+        "lemniscate amplitudes (a_x, a_y, a_z) [m]: x = a_x sin wt, y = a_y sin 2wt, z = a_z sin wt",
+        minimum=0.0,
+        length=3,
+    )
+    center: tuple[float, ...] = spec(
+        (0.0, 0.0, 0.0), "center of the lemniscate, hover point and step start (ENU world) [m]", length=3
+    )
+    start: str = spec(
+        "on_reference",
+        "lemniscate start: on_reference (in motion on the curve at t=0) or from_hover (at rest at t=0, "
+        "C^4 time-scaling ramp; the curve is then delayed by ramp_duration_s / 2)",
+        choices=STARTS,
+    )
+    ramp_duration_s: float = spec(
+        5.0, "from_hover: length of the time-scaling ramp [s]", minimum=0.0, exclusive_minimum=True
+    )
+    yaw_mode: str = spec(
+        "tangent",
+        "lemniscate heading: tangent to the horizontal path (continuous) or zero",
+        choices=YAW_MODES,
+    )
+    step_velocity_mps: float = spec(5.0, "lateral_step: commanded v_ref,y [m/s] (sign = direction)")
+    step_start_s: float = spec(2.0, "lateral_step: time of the rising edge (mid-rise) [s]", minimum=0.0)
+    step_duration_s: float = spec(
+        2.0, "lateral_step: time from rising to falling edge (mid-rise) [s]", minimum=0.0,
+        exclusive_minimum=True,
+    )
+    step_rise_s: float = spec(
+        0.5,
+        "lateral_step: rise time of the C^4 smoothstep that replaces each velocity edge [s]",
+        minimum=0.0,
+        exclusive_minimum=True,
+    )
+
+    def __post_init__(self) -> None:
+        # Per-field ranges (also when constructed directly, not only through from_params).
+        for field in dataclasses.fields(self):
+            value = check_value(type(self), field.name, getattr(self, field.name), _SOURCE, PREFIX)
+            object.__setattr__(self, field.name, value)
+        # Cross-field rules.
+        ax, ay, az = self.amplitude
+        if self.kind == "lemniscate":
+            if self.mean_speed_mps > 0.0 and ax == ay == az == 0.0:
+                raise ConfigError(
+                    f"{_SOURCE}: parameter '{PREFIX}mean_speed_mps' = {self.mean_speed_mps} needs a "
+                    f"non-zero '{PREFIX}amplitude' (the path has no length)"
+                )
+            if self.yaw_mode == "tangent" and (ax == 0.0 or ay == 0.0):
+                raise ConfigError(
+                    f"{_SOURCE}: parameter '{PREFIX}amplitude' = {list(self.amplitude)}: a tangent yaw "
+                    f"needs a_x > 0 and a_y > 0 (else the horizontal tangent vanishes or flips); "
+                    f"set '{PREFIX}yaw_mode' to 'zero'"
+                )
+        if self.kind == "lateral_step":
+            if self.step_rise_s > self.step_duration_s:
+                raise ConfigError(
+                    f"{_SOURCE}: parameter '{PREFIX}step_rise_s' = {self.step_rise_s} exceeds "
+                    f"'{PREFIX}step_duration_s' = {self.step_duration_s}: the step would never reach "
+                    f"its velocity"
+                )
+            if self.step_start_s < 0.5 * self.step_rise_s:
+                raise ConfigError(
+                    f"{_SOURCE}: parameter '{PREFIX}step_start_s' = {self.step_start_s} is below "
+                    f"step_rise_s / 2 = {0.5 * self.step_rise_s}: the vehicle would not start in hover"
+                )

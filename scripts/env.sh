@@ -1,0 +1,11 @@
+# Source me: the environment every script and test of this project runs in.
+# DDS stays on this host (LOCALHOST discovery); each run picks its own ROS_DOMAIN_ID.
+_ea_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+export VIRTUAL_ENV="$_ea_root/.venv"
+export PATH="$VIRTUAL_ENV/bin:$PATH"
+export AMENT_PREFIX_PATH="$VIRTUAL_ENV"
+export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-42}"
+export PYTHONDONTWRITEBYTECODE=1
+unset _ea_root
