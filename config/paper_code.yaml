@@ -37,6 +37,7 @@
     sensors:
       imu:
         rate_hz: 1000.0
+        outages: ""                    # "start:end[,start:end]" [s]: no samples inside
         gyro_enabled: true
         accel_enabled: false
         gyro_noise_density: 1.0e-6     # sample sigma 3.162e-5 rad/s = sqrt(1e-7/100)
@@ -46,14 +47,17 @@
       attitude:
         enabled: true
         rate_hz: 1000.0
+        outages: ""                    # "start:end[,start:end]" [s]: no samples inside
         noise_std: 2.23606797749979e-4  # rad = sqrt(5e-6/100)
       position:
         enabled: true
         rate_hz: 1000.0
+        outages: ""                    # "start:end[,start:end]" [s]: no samples inside
         noise_std: 1.0e-4              # m = sqrt(1e-6/100)
       velocity:
         enabled: true
         rate_hz: 1000.0
+        outages: ""                    # "start:end[,start:end]" [s]: no samples inside
         noise_std: 2.23606797749979e-4 # m/s = sqrt(5e-6/100), body frame
 
     estimator:

@@ -34,6 +34,7 @@
     sensors:
       imu:
         rate_hz: 1000.0
+        outages: ""                    # "start:end[,start:end]" [s]: no samples inside
         gyro_enabled: true
         accel_enabled: true
         gyro_noise_density: 0.001      # rad/s/sqrt(Hz); sample sigma = density sqrt(rate)
@@ -43,14 +44,17 @@
       attitude:
         enabled: true
         rate_hz: 1000.0
+        outages: ""                    # "start:end[,start:end]" [s]: no samples inside
         noise_std: 0.001               # rad, per axis
       position:
         enabled: true
         rate_hz: 10.0
+        outages: ""                    # "start:end[,start:end]" [s]: no samples inside
         noise_std: 1.5                 # m, per axis
       velocity:
         enabled: false
         rate_hz: 1000.0
+        outages: ""                    # "start:end[,start:end]" [s]: no samples inside
         noise_std: 0.01                # m/s, per axis (body frame)
 
     estimator:

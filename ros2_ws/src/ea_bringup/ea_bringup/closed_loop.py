@@ -22,7 +22,7 @@ from ea_controller.indi import controller_init, controller_step
 from ea_controller.virtual_input import lqr_gain
 from ea_estimator.ekf import ekf_fuse, ekf_init, ekf_predict, nees, twist_covariance
 from ea_model.randomness import stream
-from ea_model.reference_state import ReferenceState
+from ea_model.reference_state import ReferenceState, project_to_setpoint
 from ea_model.state import POS, difference
 from ea_reference.reference import make_reference
 from ea_sim.plant import plant_init, plant_step
@@ -89,7 +89,7 @@ def run_closed_loop(
         while schedule and schedule[0][0] <= t + 1e-12:
             controller_config = dataclasses.replace(controller_config, mode=schedule.pop(0)[1])
         ekf = ekf_fuse(ekf, sample_sensors(suite, k, plant.x, plant.u_act, params), params, config.estimator)
-        ref = reference.at(t, params)
+        ref = project_to_setpoint(reference.at(t, params), params)  # what the controller node sees
         u_cmd, ctrl, diag = controller_step(
             ctrl, ekf.x, twist_covariance(ekf), ref, controller_config, params, dt, gain
         )

@@ -48,12 +48,17 @@ def error_state_jacobians(
         skew(inertia @ rates) - skew(rates) @ inertia - np.diag(params.rotational_damping)
     )
 
+    return jac_f, _input_jacobian(d_wrench_d_input, params)
+
+
+def _input_jacobian(d_wrench_d_input: np.ndarray, params: VehicleParams) -> np.ndarray:
     jac_g = np.zeros((ERROR_DIM, INPUT_DIM))
     jac_g[5, :] = d_wrench_d_input[0, :] / params.mass
-    jac_g[9:12, :] = inverse_inertia @ d_wrench_d_input[1:, :]
-    return jac_f, jac_g
+    jac_g[9:12, :] = params.inertia_inverse @ d_wrench_d_input[1:, :]
+    return jac_g
 
 
 def acceleration_input_jacobian(x: np.ndarray, u: np.ndarray, params: VehicleParams) -> np.ndarray:
     """ĝ: the 6x4 input Jacobian of the acceleration rows (v_dot^B, omega_dot^B) (eq:u_EA)."""
-    return error_state_jacobians(x, u, params)[1][ACCEL_ROWS, :]
+    _, _, d_wrench_d_input = effective_wrench(u, x[VEL], params)
+    return _input_jacobian(d_wrench_d_input, params)[ACCEL_ROWS, :]

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ea_model.rotations import rotmat_to_quat
+from ea_model.rotations import euler_zyx_from_rotmat, quat_normalize, quat_to_rotmat, rotmat_to_quat
 from ea_model.state import make_state
 
 
@@ -41,3 +41,61 @@ class ReferenceState:
     def state13(self) -> np.ndarray:
         """The reference as a 13-state (quaternion attitude), e.g. to start the vehicle on it."""
         return make_state(self.position, self.body_velocity, rotmat_to_quat(self.rotation), self.body_rates)
+
+
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
+
+
+def reference_from_setpoint(
+    time: float,
+    position: np.ndarray,
+    quaternion: np.ndarray,
+    velocity: np.ndarray,
+    acceleration: np.ndarray,
+    body_rates: np.ndarray,
+    body_angular_acceleration: np.ndarray,
+    params,
+) -> ReferenceState:
+    """Rebuild a ReferenceState from what /reference carries (position, attitude quaternion
+    (w, x, y, z), world velocity and acceleration, body rates and angular acceleration).
+
+    R from the quaternion, v^B = R^T v, Euler angles and yaw from R, thrust = m |a + g e_z|;
+    jerk, snap and the yaw derivatives are not carried and are zero.
+    """
+    q = quat_normalize(np.asarray(quaternion, dtype=float))
+    rotation = quat_to_rotmat(q)
+    euler = euler_zyx_from_rotmat(rotation)
+    v = np.array(velocity, dtype=float)
+    a = np.array(acceleration, dtype=float)
+    thrust_vector = a + np.array([0.0, 0.0, params.gravity])
+    return ReferenceState(
+        time=float(time),
+        position=np.array(position, dtype=float),
+        velocity=v,
+        acceleration=a,
+        jerk=np.zeros(3),
+        snap=np.zeros(3),
+        yaw=float(euler[2]),
+        yaw_rate=0.0,
+        yaw_acceleration=0.0,
+        rotation=rotation,
+        euler=euler,
+        body_velocity=rotation.T @ v,
+        body_rates=np.array(body_rates, dtype=float),
+        body_angular_acceleration=np.array(body_angular_acceleration, dtype=float),
+        thrust=params.mass * float(np.linalg.norm(thrust_vector)),
+    )
+
+
+def setpoint_quaternion(ref: ReferenceState) -> np.ndarray:
+    """The reference attitude as the quaternion /reference carries."""
+    return rotmat_to_quat(ref.rotation)
+
+
+def project_to_setpoint(ref: ReferenceState, params) -> ReferenceState:
+    """What the controller node sees of ``ref`` after the trip over /reference (same floats)."""
+    return reference_from_setpoint(
+        ref.time, ref.position, setpoint_quaternion(ref), ref.velocity, ref.acceleration, ref.body_rates,
+        ref.body_angular_acceleration, params,
+    )

@@ -31,11 +31,34 @@ class PlantConfig:
     )
 
 
+OUTAGES_HELP = "outage windows 'start:end[,start:end...]' in seconds ('' = none); no samples inside"
+
+
+def parse_windows(text: str, name: str = "outages") -> tuple[tuple[float, float], ...]:
+    """'2:4,10.5:12' → ((2, 4), (10.5, 12)); each window needs 0 <= start < end."""
+    windows = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        try:
+            start, end = (float(v) for v in part.split(":"))
+        except ValueError:
+            raise ConfigError(f"parameter '{name}' = {text!r}: '{part}' is not 'start:end' in seconds") from None
+        if not (0.0 <= start < end and math.isfinite(end)):
+            raise ConfigError(f"parameter '{name}' = {text!r}: window '{part}' needs 0 <= start < end")
+        windows.append((start, end))
+    return tuple(windows)
+
+
+def in_windows(time: float, windows: tuple[tuple[float, float], ...]) -> bool:
+    """True when ``time`` lies in [start, end) of a window."""
+    return any(start <= time < end for start, end in windows)
+
+
 @dataclass(frozen=True)
 class ImuConfig:
     """Gyro and accelerometer; white noise sigma_sample = density sqrt(rate), optional bias walk."""
 
     rate_hz: float = spec(1000.0, "IMU sample rate [Hz]", minimum=0.0, exclusive_minimum=True)
+    outages: str = spec("", OUTAGES_HELP)
     gyro_enabled: bool = spec(True, "the IMU provides angular rates")
     accel_enabled: bool = spec(True, "the IMU provides specific force")
     gyro_noise_density: float = spec(0.001, "gyro noise density [rad/s/sqrt(Hz)]", minimum=0.0)
@@ -60,6 +83,7 @@ class AttitudeSensorConfig:
 
     enabled: bool = spec(True, "the AHRS attitude is measured")
     rate_hz: float = spec(1000.0, "attitude sample rate [Hz]", minimum=0.0, exclusive_minimum=True)
+    outages: str = spec("", OUTAGES_HELP)
     noise_std: float = spec(0.001, "attitude noise std per axis [rad]", minimum=0.0, exclusive_minimum=True)
 
 
@@ -69,6 +93,7 @@ class PositionSensorConfig:
 
     enabled: bool = spec(True, "position fixes are available")
     rate_hz: float = spec(10.0, "fix rate [Hz]", minimum=0.0, exclusive_minimum=True)
+    outages: str = spec("", OUTAGES_HELP)
     noise_std: float = spec(1.5, "fix std per axis [m]", minimum=0.0, exclusive_minimum=True)
 
 
@@ -78,6 +103,7 @@ class VelocitySensorConfig:
 
     enabled: bool = spec(False, "body velocity is measured")
     rate_hz: float = spec(1000.0, "velocity sample rate [Hz]", minimum=0.0, exclusive_minimum=True)
+    outages: str = spec("", OUTAGES_HELP)
     noise_std: float = spec(0.01, "velocity std per axis [m/s]", minimum=0.0, exclusive_minimum=True)
 
 
@@ -89,6 +115,13 @@ class SensorsConfig:
     attitude: AttitudeSensorConfig
     position: PositionSensorConfig
     velocity: VelocitySensorConfig
+
+    def outage_windows(self) -> dict[str, tuple[tuple[float, float], ...]]:
+        """Parsed outage windows per sensor (validated)."""
+        return {
+            name: parse_windows(getattr(self, name).outages, f"sensors.{name}.outages")
+            for name in ("imu", "attitude", "position", "velocity")
+        }
 
 
 def sensors_config_from_params(flat: Mapping[str, Any], source: str = "parameters") -> SensorsConfig:

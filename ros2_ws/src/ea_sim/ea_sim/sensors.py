@@ -18,7 +18,7 @@ from ea_model.randomness import stream
 from ea_model.rotations import quat_exp, quat_multiply, quat_normalize
 from ea_model.state import POS, QUAT, RATE, VEL
 
-from ea_sim.config import SensorsConfig, steps_per_sample
+from ea_sim.config import SensorsConfig, in_windows, steps_per_sample
 
 
 @dataclass
@@ -29,6 +29,7 @@ class SensorSuite:
     dt: float
     periods: dict[str, int]
     rngs: dict[str, np.random.Generator]
+    outages: dict[str, tuple[tuple[float, float], ...]]
     gyro_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
     accel_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
@@ -42,7 +43,12 @@ def make_sensor_suite(config: SensorsConfig, dt: float, seed: int) -> SensorSuit
         "velocity": steps_per_sample(config.velocity.rate_hz, dt, "sensors.velocity.rate_hz"),
     }
     names = ("gyro", "accel", "gyro_bias", "accel_bias", "attitude", "position", "velocity")
-    return SensorSuite(config, dt, periods, {name: stream(seed, "sensor." + name) for name in names})
+    rngs = {name: stream(seed, "sensor." + name) for name in names}
+    return SensorSuite(config, dt, periods, rngs, config.outage_windows())
+
+
+def _due(suite: SensorSuite, name: str, step: int) -> bool:
+    return step % suite.periods[name] == 0 and not in_windows(step * suite.dt, suite.outages[name])
 
 
 def sample_sensors(
@@ -53,7 +59,7 @@ def sample_sensors(
     time = step * suite.dt
     samples: list[Measurement] = []
     imu = cfg.imu
-    if step % suite.periods["imu"] == 0 and (imu.gyro_enabled or imu.accel_enabled):
+    if _due(suite, "imu", step) and (imu.gyro_enabled or imu.accel_enabled):
         imu_dt = suite.periods["imu"] * suite.dt
         gyro = accel = None
         if imu.gyro_enabled:
@@ -73,14 +79,14 @@ def sample_sensors(
                 + imu.accel_std * suite.rngs["accel"].standard_normal(3)
             )
         samples.append(ImuSample(time, gyro, imu.gyro_std, accel, imu.accel_std))
-    if cfg.attitude.enabled and step % suite.periods["attitude"] == 0:
+    if cfg.attitude.enabled and _due(suite, "attitude", step):
         noise = cfg.attitude.noise_std * suite.rngs["attitude"].standard_normal(3)
         quaternion = quat_normalize(quat_multiply(x[QUAT], quat_exp(noise)))
         samples.append(AttitudeSample(time, quaternion, cfg.attitude.noise_std))
-    if cfg.position.enabled and step % suite.periods["position"] == 0:
+    if cfg.position.enabled and _due(suite, "position", step):
         noise = cfg.position.noise_std * suite.rngs["position"].standard_normal(3)
         samples.append(PositionSample(time, x[POS] + noise, cfg.position.noise_std))
-    if cfg.velocity.enabled and step % suite.periods["velocity"] == 0:
+    if cfg.velocity.enabled and _due(suite, "velocity", step):
         noise = cfg.velocity.noise_std * suite.rngs["velocity"].standard_normal(3)
         samples.append(VelocitySample(time, x[VEL] + noise, cfg.velocity.noise_std))
     return samples

@@ -133,3 +133,19 @@ def test_sample_rate_must_divide_the_step_rate() -> None:
         steps_per_sample(3000.0, 0.001, "sensors.position.rate_hz")
     with pytest.raises(ConfigError, match="whole number of steps"):
         steps_per_sample(300.0, 0.001, "sensors.position.rate_hz")
+
+
+def test_outage_windows_silence_a_sensor_and_bad_windows_are_refused() -> None:
+    config = SensorsConfig(
+        imu=ImuConfig(), attitude=AttitudeSensorConfig(),
+        position=PositionSensorConfig(outages="0.2:0.5, 0.8:0.9"), velocity=VelocitySensorConfig(),
+    )
+    suite = make_sensor_suite(config, 0.001, seed=0)
+    x, u = hover_state(), np.array([PARAMS.hover_thrust, 0, 0, 0])
+    fix_times = [round(s.time, 3) for k in range(1000) for s in sample_sensors(suite, k, x, u, PARAMS)
+                 if isinstance(s, PositionSample)]
+    assert fix_times == [0.0, 0.1, 0.5, 0.6, 0.7, 0.9]
+    bad = SensorsConfig(imu=ImuConfig(), attitude=AttitudeSensorConfig(outages="3:1"),
+                        position=PositionSensorConfig(), velocity=VelocitySensorConfig())
+    with pytest.raises(ConfigError, match=r"sensors\.attitude\.outages.*'3:1'"):
+        make_sensor_suite(bad, 0.001, seed=0)

@@ -1,0 +1,193 @@
+"""ea_sim: the lockstep simulation node; it owns /clock and the true vehicle.
+
+At step k (t_k = k dt) it publishes /clock(t_k), /sim/ground_truth, the sensor samples of t_k on
+/imu, /position, /velocity and the manifest /sim/step(t_k) listing them, then waits for /cmd
+stamped t_k and integrates to t_{k+1}. After the last step it publishes a final manifest with the
+done flag. Steps only start once every expected subscriber matched (``expected_subscribers``).
+/odom and /reference are subscribed only to say which node went silent on a timeout.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from ea_model.config import field_specs
+from ea_model.node_support import PROTOCOL_QOS, declare_config, declare_graph_parameters, wait_all_acked, \
+    wait_for_subscribers
+from ea_model.params import VehicleParams
+from ea_model.randomness import stream
+from ea_model.ros_messages import (
+    Manifest,
+    manifest_to_message,
+    message_to_wrench,
+    samples_to_messages,
+    state_to_odometry,
+    stamp_of_step,
+    step_of_stamp,
+)
+from ea_model.settings import RunSettings
+from ea_reference.config import ReferenceConfig
+from ea_reference.reference import make_reference
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from ea_sim.config import (
+    AttitudeSensorConfig,
+    ImuConfig,
+    PlantConfig,
+    PositionSensorConfig,
+    VelocitySensorConfig,
+    sensors_config_from_params,
+)
+from ea_sim.plant import plant_init, plant_step
+from ea_sim.sensors import make_sensor_suite, sample_sensors
+
+
+def sim_parameter_specs() -> dict:
+    specs = {}
+    specs.update(field_specs(RunSettings, ""))
+    specs.update(field_specs(VehicleParams, "vehicle."))
+    specs.update(field_specs(PlantConfig, "sim."))
+    specs.update(field_specs(ImuConfig, "sensors.imu."))
+    specs.update(field_specs(AttitudeSensorConfig, "sensors.attitude."))
+    specs.update(field_specs(PositionSensorConfig, "sensors.position."))
+    specs.update(field_specs(VelocitySensorConfig, "sensors.velocity."))
+    specs.update(field_specs(ReferenceConfig, "reference."))
+    return specs
+
+
+class SimNode(Node):
+    """Plant + sensors, stepped in lockstep with the rest of the graph."""
+
+    def __init__(self) -> None:
+        super().__init__("ea_sim")
+        from ea_model.config import from_params
+
+        flat = declare_config(self, sim_parameter_specs())
+        self.graph = declare_graph_parameters(self)
+        self.real_time = self.declare_parameter("real_time", False, ParameterDescriptor(
+            description="pace the steps to the wall clock (otherwise as fast as the graph allows)",
+            read_only=True)).value
+        src = "ea_sim parameters"
+        self.settings = from_params(RunSettings, flat, "", src)
+        self.vehicle = from_params(VehicleParams, flat, "vehicle.", src)
+        self.plant_config = from_params(PlantConfig, flat, "sim.", src)
+        sensors = sensors_config_from_params(flat, src)
+        reference = make_reference(from_params(ReferenceConfig, flat, "reference.", src))
+        self.dt = self.settings.dt
+        self.steps = round(self.plant_config.duration_s / self.dt)
+        seed = self.settings.seed
+        ref0 = reference.at(0.0, self.vehicle)
+        u0 = [ref0.thrust, 0.0, 0.0, 0.0]
+        self.plant_rng = stream(seed, "plant.process")
+        self.plant = plant_init(ref0.state13(), u0, self.plant_config, stream(seed, "plant.initial"))
+        self.suite = make_sensor_suite(sensors, self.dt, seed)
+
+        self.pubs = {
+            "/clock": self.create_publisher(Clock, "/clock", PROTOCOL_QOS),
+            "/sim/ground_truth": self.create_publisher(Odometry, "/sim/ground_truth", PROTOCOL_QOS),
+            "/imu": self.create_publisher(Imu, "/imu", PROTOCOL_QOS),
+            "/position": self.create_publisher(PoseWithCovarianceStamped, "/position", PROTOCOL_QOS),
+            "/velocity": self.create_publisher(TwistWithCovarianceStamped, "/velocity", PROTOCOL_QOS),
+            "/sim/step": self.create_publisher(DiagnosticArray, "/sim/step", PROTOCOL_QOS),
+        }
+        self.counts = dict.fromkeys(self.pubs, 0)
+        self.cmds: dict[int, object] = {}
+        self.seen_odom: set[int] = set()
+        self.seen_reference: set[int] = set()
+        self.create_subscription(WrenchStamped, "/cmd", self._on_cmd, PROTOCOL_QOS)
+        self.create_subscription(Odometry, "/odom", lambda m: self.seen_odom.add(self._k(m)), PROTOCOL_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, "/reference",
+                                 lambda m: self.seen_reference.add(self._k(m)), PROTOCOL_QOS)
+
+    def _k(self, msg) -> int:
+        return step_of_stamp(msg.header.stamp, self.dt)
+
+    def _on_cmd(self, msg: WrenchStamped) -> None:
+        self.cmds[self._k(msg)] = message_to_wrench(msg)
+
+    def _publish(self, topic: str, msg) -> None:
+        self.pubs[topic].publish(msg)
+        self.counts[topic] += 1
+
+    def _publish_step(self, k: int) -> None:
+        clock = Clock()
+        clock.clock = stamp_of_step(k, self.dt)
+        self._publish("/clock", clock)
+        self._publish("/sim/ground_truth", state_to_odometry(self.plant.x, k, self.dt))
+        samples = sample_sensors(self.suite, k, self.plant.x, self.plant.u_act, self.vehicle)
+        messages = samples_to_messages(samples, k, self.dt)
+        for topic, msg in (("/imu", messages.imu), ("/position", messages.position),
+                           ("/velocity", messages.velocity)):
+            if msg is not None:
+                self._publish(topic, msg)
+        self._publish("/sim/step", manifest_to_message(Manifest(step=k, topics=messages.topics()), self.dt))
+
+    def _wait_cmd(self, executor, k: int) -> object:
+        timeout = self.graph["step_timeout_s"]
+        deadline = time.monotonic() + timeout
+        while k not in self.cmds:
+            if time.monotonic() > deadline:
+                t = k * self.dt
+                odom = "seen" if k in self.seen_odom else "NOT seen (ea_estimator silent?)"
+                ref = "seen" if k in self.seen_reference else "NOT seen (ea_reference silent?)"
+                blame = "ea_controller" if k in self.seen_odom and k in self.seen_reference else "upstream"
+                raise RuntimeError(f"ea_sim: timeout after {timeout:g} s waiting for /cmd(t={t:.3f} s, step {k}): "
+                                   f"/odom(t_k) {odom}, /reference(t_k) {ref}; suspect {blame}")
+            executor.spin_once(timeout_sec=0.05)
+        return self.cmds.pop(k)
+
+    def run(self, executor) -> None:
+        wait_for_subscribers(self, executor, self.pubs, self.graph["expected_subscribers"],
+                             self.graph["startup_timeout_s"])
+        self.get_logger().info(f"all subscribers matched; flying {self.steps} steps of {self.dt} s")
+        start = time.monotonic()
+        for k in range(self.steps):
+            if self.real_time:
+                lag = start + k * self.dt - time.monotonic()
+                if lag > 0.0:
+                    time.sleep(lag)
+            self._publish_step(k)
+            u_cmd = self._wait_cmd(executor, k)
+            self.plant = plant_step(self.plant, u_cmd, self.dt, self.vehicle, self.plant_config, self.plant_rng)
+        done = Manifest(step=self.steps, done=True, steps=self.steps, counts=dict(self.counts))
+        self.pubs["/sim/step"].publish(manifest_to_message(done, self.dt))
+        wait_all_acked(self, self.pubs)
+        wall = time.monotonic() - start
+        sim_s = self.steps * self.dt
+        self.get_logger().info(f"done: {self.steps} steps, {sim_s:g} s simulated in {wall:.2f} s wall "
+                               f"({wall / sim_s if sim_s else 0.0:.2f} s wall per simulated s)")
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    code = 0
+    node = None
+    try:
+        node = SimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    except Exception as err:  # noqa: BLE001 - report and exit non-zero
+        print(f"ea_sim: error: {err}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
