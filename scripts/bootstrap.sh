@@ -23,7 +23,7 @@ log="$venv/bootstrap.log"
 packages=()
 for pkg in "$root"/ros2_ws/src/*/; do packages+=(-e "$pkg"); done
 if ! { "$venv/bin/python" -m pip install --disable-pip-version-check -r "$root/requirements.txt" &&
-       "$venv/bin/python" -m pip install --disable-pip-version-check --no-deps --no-build-isolation "${packages[@]}"
+       "$venv/bin/python" -m pip install --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 "${packages[@]}"
      } > "$log" 2>&1; then
   tail -n 40 "$log" >&2
   echo "bootstrap: installation failed; full log in $log" >&2
