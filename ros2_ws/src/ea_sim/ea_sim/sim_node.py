@@ -12,23 +12,32 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import field_specs
-from ea_model.node_support import PROTOCOL_QOS, declare_config, declare_graph_parameters, wait_all_acked, \
-    wait_for_subscribers
+from ea_model.node_support import (
+    PROTOCOL_QOS,
+    declare_config,
+    declare_graph_parameters,
+    wait_all_acked,
+    wait_for_subscribers,
+)
 from ea_model.params import VehicleParams
 from ea_model.randomness import stream
 from ea_model.ros_messages import (
     Manifest,
     manifest_to_message,
+    message_to_setpoint,
     message_to_wrench,
+    odometry_to_state,
     samples_to_messages,
-    state_to_odometry,
     stamp_of_step,
+    state_to_odometry,
     step_of_stamp,
 )
 from ea_model.settings import RunSettings
+from ea_model.state import POS
 from ea_reference.config import ReferenceConfig
 from ea_reference.reference import make_reference
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
@@ -69,7 +78,7 @@ class SimNode(Node):
     """Plant + sensors, stepped in lockstep with the rest of the graph."""
 
     def __init__(self) -> None:
-        super().__init__("ea_sim")
+        super().__init__("ea_sim", start_parameter_services=False)
         from ea_model.config import from_params
 
         flat = declare_config(self, sim_parameter_specs())
@@ -102,15 +111,41 @@ class SimNode(Node):
         }
         self.counts = dict.fromkeys(self.pubs, 0)
         self.cmds: dict[int, object] = {}
-        self.seen_odom: set[int] = set()
-        self.seen_reference: set[int] = set()
+        # step -> estimated / reference position (timeout diagnosis and the divergence check)
+        self.seen_odom: dict[int, np.ndarray] = {}
+        self.seen_reference: dict[int, np.ndarray] = {}
         self.create_subscription(WrenchStamped, "/cmd", self._on_cmd, PROTOCOL_QOS)
-        self.create_subscription(Odometry, "/odom", lambda m: self.seen_odom.add(self._k(m)), PROTOCOL_QOS)
-        self.create_subscription(MultiDOFJointTrajectory, "/reference",
-                                 lambda m: self.seen_reference.add(self._k(m)), PROTOCOL_QOS)
+        self.create_subscription(Odometry, "/odom", self._on_odom, PROTOCOL_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, "/reference", self._on_reference, PROTOCOL_QOS)
 
     def _k(self, msg) -> int:
         return step_of_stamp(msg.header.stamp, self.dt)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        self.seen_odom[self._k(msg)] = odometry_to_state(msg)[POS]
+
+    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        self.seen_reference[self._k(msg)] = message_to_setpoint(msg).position
+
+    def _stop_reason(self, executor, k: int) -> str:
+        """The ROS-free loop's stop test at step k (after cmd_k): non-finite or diverged state."""
+        deadline = time.monotonic() + self.graph["step_timeout_s"]
+        while k not in self.seen_odom or k not in self.seen_reference:  # both precede cmd_k: in flight
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"ea_sim: /cmd(step {k}) arrived but /odom or /reference of that step did not")
+            executor.spin_once(timeout_sec=0.05)
+        x_hat_pos, ref_pos = self.seen_odom.pop(k), self.seen_reference.pop(k)
+        x = self.plant.x
+        t = k * self.dt
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(x_hat_pos))):
+            return f"non-finite state at t = {t:.3f} s"
+        true_error = np.linalg.norm(x[POS] - ref_pos)
+        perceived_error = np.linalg.norm(x_hat_pos - ref_pos)
+        bound = self.plant_config.divergence_bound_m
+        if max(true_error, perceived_error) > bound:
+            return (f"diverged at t = {t:.3f} s: true position error {true_error:.2f} m, perceived "
+                    f"{perceived_error:.2f} m (bound sim.divergence_bound_m = {bound} m)")
+        return ""
 
     def _on_cmd(self, msg: WrenchStamped) -> None:
         self.cmds[self._k(msg)] = message_to_wrench(msg)
@@ -151,21 +186,32 @@ class SimNode(Node):
                              self.graph["startup_timeout_s"])
         self.get_logger().info(f"all subscribers matched; flying {self.steps} steps of {self.dt} s")
         start = time.monotonic()
+        waited = 0.0
+        steps, reason = self.steps, ""
         for k in range(self.steps):
             if self.real_time:
                 lag = start + k * self.dt - time.monotonic()
                 if lag > 0.0:
                     time.sleep(lag)
             self._publish_step(k)
+            t0 = time.monotonic()
             u_cmd = self._wait_cmd(executor, k)
+            waited += time.monotonic() - t0
+            reason = self._stop_reason(executor, k)
+            if reason:
+                steps = k + 1
+                self.get_logger().warning(f"stopping: {reason}")
+                break
             self.plant = plant_step(self.plant, u_cmd, self.dt, self.vehicle, self.plant_config, self.plant_rng)
-        done = Manifest(step=self.steps, done=True, steps=self.steps, counts=dict(self.counts))
+        loop = time.monotonic() - start
+        done = Manifest(step=steps, done=True, steps=steps, counts=dict(self.counts), reason=reason)
         self.pubs["/sim/step"].publish(manifest_to_message(done, self.dt))
         wait_all_acked(self, self.pubs)
         wall = time.monotonic() - start
-        sim_s = self.steps * self.dt
-        self.get_logger().info(f"done: {self.steps} steps, {sim_s:g} s simulated in {wall:.2f} s wall "
-                               f"({wall / sim_s if sim_s else 0.0:.2f} s wall per simulated s)")
+        sim_s = steps * self.dt
+        per_s = wall / sim_s if sim_s else 0.0
+        self.get_logger().info(f"done: {steps} steps, {sim_s:g} s simulated in {wall:.2f} s wall ({per_s:.2f} s wall "
+                               f"per simulated s; stepping {loop:.2f} s, of it {waited:.2f} s waiting for /cmd)")
 
 
 def main(args: list[str] | None = None) -> int:
@@ -179,7 +225,7 @@ def main(args: list[str] | None = None) -> int:
         node.run(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 130
-    except Exception as err:  # noqa: BLE001 - report and exit non-zero
+    except Exception as err:
         print(f"ea_sim: error: {err}", file=sys.stderr, flush=True)
         code = 1
     finally:

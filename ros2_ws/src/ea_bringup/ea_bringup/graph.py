@@ -1,0 +1,286 @@
+"""Run the lockstep node graph as supervised subprocesses (ROS-free process management).
+
+``run_graph`` resolves the flight configuration (preset + overrides + duration), writes it as one
+standard params file (``/**: ros__parameters:``) that every node reads, starts every node as
+``python -m <module> --ros-args --params-file FILE -p ...`` with the same ROS_DOMAIN_ID and
+LOCALHOST discovery, and supervises them: the first child that exits non-zero stops the others and
+``run_graph`` raises :class:`GraphError` naming it and its exit code (with the tail of its log);
+Ctrl-C stops all. Children are always terminated, then killed, by PID: no orphans.
+Output: ``out_dir/params.yaml``, ``out_dir/logs/<node>.log`` and the bag ``out_dir/bag``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+from ea_controller.config import controller_field_specs
+from ea_estimator.config import EstimatorConfig
+from ea_model.config import field_specs
+from ea_model.params import VehicleParams
+from ea_model.settings import RunSettings
+from ea_reference.config import ReferenceConfig
+from ea_sim.config import AttitudeSensorConfig, ImuConfig, PlantConfig, PositionSensorConfig, VelocitySensorConfig
+
+from ea_bringup.loop_config import FlightConfig, flight_config
+
+NODE_MODULES = {
+    "recorder": "ea_bringup.recorder_node",
+    "sim": "ea_sim.sim_node",
+    "estimator": "ea_estimator.estimator_node",
+    "reference": "ea_reference.reference_node",
+    "controller": "ea_controller.controller_node",
+}
+ALL_NODES = tuple(NODE_MODULES)
+SIM_TIME_NODES = ("recorder", "estimator", "reference", "controller")
+
+
+class GraphError(RuntimeError):
+    """A node of the graph failed (or the graph timed out); the message names it."""
+
+    def __init__(self, message: str, node: str | None = None, returncode: int | None = None) -> None:
+        super().__init__(message)
+        self.node = node
+        self.returncode = returncode
+
+
+def all_specs() -> dict[str, tuple[Any, Mapping[str, Any]]]:
+    specs: dict[str, tuple[Any, Mapping[str, Any]]] = {}
+    for cls, prefix in ((RunSettings, ""), (VehicleParams, "vehicle."), (PlantConfig, "sim."),
+                        (ImuConfig, "sensors.imu."), (AttitudeSensorConfig, "sensors.attitude."),
+                        (PositionSensorConfig, "sensors.position."), (VelocitySensorConfig, "sensors.velocity."),
+                        (EstimatorConfig, "estimator."), (ReferenceConfig, "reference.")):
+        specs.update(field_specs(cls, prefix))
+    specs.update(controller_field_specs())
+    return specs
+
+
+def typed_params(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """Coerce values to the declared types (5 → 5.0 for a float parameter) so rclpy accepts them."""
+    specs = all_specs()
+    out = {}
+    for name, value in flat.items():
+        default = specs[name][0] if name in specs else None
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        elif isinstance(default, list) and default and isinstance(default[0], float):
+            value = [float(v) for v in value]
+        elif isinstance(value, tuple):
+            value = list(value)
+        out[name] = value
+    return out
+
+
+def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+    tree: dict[str, Any] = {}
+    for name, value in flat.items():
+        node = tree
+        *parents, leaf = name.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return tree
+
+
+def write_params_file(path: Path, flat: Mapping[str, Any]) -> Path:
+    """The resolved flat parameters as a standard ROS 2 params file (``/**: ros__parameters:``)."""
+    document = {"/**": {"ros__parameters": nest(typed_params(flat))}}
+    path.write_text("# resolved parameters of one graph run (written by ea_bringup.graph)\n"
+                    + yaml.safe_dump(document, sort_keys=True, default_flow_style=None))
+    return path
+
+
+def expected_subscribers(nodes: Sequence[str]) -> dict[str, dict[str, int]]:
+    """Per node, per published topic: how many subscriptions must match before it may start."""
+    has = set(nodes).__contains__
+
+    def n(*names: str) -> int:
+        return sum(1 for name in names if has(name))
+
+    return {
+        "sim": {
+            # + the use_sim_time /clock subscription of every sim-time node
+            "/clock": n("reference", "recorder") + n(*SIM_TIME_NODES),
+            "/sim/ground_truth": n("recorder"),
+            "/imu": n("estimator", "recorder"),
+            "/position": n("estimator", "recorder"),
+            "/velocity": n("estimator", "recorder"),
+            "/sim/step": n("estimator", "controller", "reference", "recorder"),
+        },
+        "estimator": {"/odom": n("controller", "recorder", "sim")},
+        "reference": {"/reference": n("controller", "recorder", "sim")},
+        "controller": {"/cmd": n("sim", "estimator", "recorder"), "/controller/diagnostics": n("recorder")},
+        "recorder": {},
+    }
+
+
+def _ros_list(items: Sequence[str]) -> str:
+    return "[" + ", ".join(f"'{i}'" for i in items) + "]"
+
+
+def node_command(node: str, params_file: Path, expected: Mapping[str, int], extra: Sequence[str] = ()) -> list[str]:
+    cmd = [sys.executable, "-m", NODE_MODULES[node], "--ros-args", "--params-file", str(params_file)]
+    if node in SIM_TIME_NODES:
+        cmd += ["-p", "use_sim_time:=true"]
+    items = [f"{t}:{c}" for t, c in expected.items() if c > 0] or [""]
+    cmd += ["-p", f"expected_subscribers:={_ros_list(items)}"]
+    for item in extra:
+        cmd += ["-p", item]
+    return cmd
+
+
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<!-- Written by ea_bringup.graph: a short heartbeat period, so that wait_for_all_acked at the end of a
+     run returns within ~20 ms instead of at the next default (3 s) heartbeat. Nothing else changes. -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="ea_default_writer" is_default_profile="true">
+      <times><heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod></times>
+    </data_writer>
+    <publisher profile_name="ea_default_publisher" is_default_profile="true">
+      <times><heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod></times>
+    </publisher>
+  </profiles>
+</dds>
+"""
+
+
+def child_environment(domain_id: int, fastdds_profile: Path | None = None) -> dict[str, str]:
+    env = dict(os.environ)
+    if fastdds_profile is not None and not env.get("FASTRTPS_DEFAULT_PROFILES_FILE") \
+            and not env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile)
+        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile)
+    env["ROS_DOMAIN_ID"] = str(int(domain_id))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return ""
+
+
+def stop_processes(procs: Mapping[str, subprocess.Popen], grace_s: float = 3.0) -> None:
+    """SIGINT, then SIGTERM, then SIGKILL, each by PID, until every child is gone (and reaped)."""
+    for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, grace_s), (signal.SIGKILL, 5.0)):
+        alive = [p for p in procs.values() if p.poll() is None]
+        if not alive:
+            return
+        for p in alive:
+            p.send_signal(sig)  # by PID; Popen never signals a child it has already reaped
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+            time.sleep(0.02)
+
+
+def default_out_dir(mode: str, root: Path | None = None) -> Path:
+    root = Path(__file__).resolve().parents[4] / "runs" if root is None else root
+    return root / f"{_dt.datetime.now().strftime('%Y%m%d_%H%M%S')}_{mode}"
+
+
+def run_graph(
+    preset: str,
+    overrides: Mapping[str, Any] | Sequence[str],
+    duration_s: float | None,
+    out_dir: Path | str,
+    domain_id: int,
+    real_time: bool = False,
+    nodes: Sequence[str] = ALL_NODES,
+    timeout_s: float | None = None,
+    on_started: Callable[[Mapping[str, subprocess.Popen]], None] | None = None,
+) -> Path:
+    """Fly ``preset`` (+ overrides) for ``duration_s`` through the node graph; return the bag dir.
+
+    Raises GraphError naming the failing node. ``timeout_s`` (default 60 s + 20x the flight) bounds
+    the whole run. ``on_started(procs)`` is called once all children are started (tests use it).
+    """
+    unknown = [n for n in nodes if n not in NODE_MODULES]
+    if unknown:
+        raise ValueError(f"unknown node(s) {unknown}; known: {', '.join(NODE_MODULES)}")
+    items = dict(overrides) if isinstance(overrides, Mapping) else dict(_parse(o) for o in overrides)
+    if duration_s is not None:
+        items["sim.duration_s"] = float(duration_s)
+    config: FlightConfig = flight_config(preset, items)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "logs").mkdir(exist_ok=True)
+    bag_dir = out_dir / "bag"
+    params_file = write_params_file(out_dir / "params.yaml", config.params)
+    expected = expected_subscribers(nodes)
+    profile = out_dir / "fastdds.xml"
+    profile.write_text(FASTDDS_PROFILE)
+    env = child_environment(domain_id, profile)
+    extra: dict[str, list[str]] = {
+        "recorder": [f"bag_dir:={bag_dir}", f"run_params_file:={params_file}"],
+        "sim": [f"real_time:={'true' if real_time else 'false'}"],
+    }
+    if timeout_s is None:
+        timeout_s = 60.0 + 20.0 * config.plant.duration_s
+    procs: dict[str, subprocess.Popen] = {}
+    logs: dict[str, Path] = {}
+    previous = _install_termination_handlers()
+    try:
+        for node in nodes:
+            logs[node] = out_dir / "logs" / f"{node}.log"
+            with open(logs[node], "wb") as log:
+                procs[node] = subprocess.Popen(
+                    node_command(node, params_file, expected[node], extra.get(node, ())), env=env,
+                    stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        if on_started is not None:
+            on_started(procs)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            running = [n for n, p in procs.items() if p.poll() is None]
+            failed = [(n, p.returncode) for n, p in procs.items() if p.returncode not in (None, 0)]
+            if failed:
+                node, code = failed[0]
+                stop_processes(procs)
+                raise GraphError(f"node {node} ({NODE_MODULES[node]}) exited with code {code}; log {logs[node]}:\n"
+                                 f"{_tail(logs[node])}", node, code)
+            if not running:
+                return bag_dir
+            if time.monotonic() > deadline:
+                stop_processes(procs)
+                raise GraphError(f"graph timeout after {timeout_s:g} s; still running: {', '.join(running)}",
+                                 running[0], None)
+            time.sleep(0.02)
+    finally:
+        stop_processes(procs)
+        _restore_handlers(previous)
+
+
+def _raise_interrupt(signum, _frame):
+    raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+
+
+def _install_termination_handlers() -> dict:
+    """SIGTERM / SIGHUP behave like Ctrl-C (stop every child) while run_graph runs (main thread only)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, _raise_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
+
+
+def _restore_handlers(previous: dict) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
+def _parse(text: str) -> tuple[str, Any]:
+    from ea_bringup.loop_config import parse_override
+
+    return parse_override(text)

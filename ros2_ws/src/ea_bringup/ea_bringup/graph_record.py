@@ -1,0 +1,96 @@
+"""Read a graph run's bag back into arrays / a FlightRecord (ROS-free: mcap-ros2 decoded messages).
+
+Stamps, not log times, index the steps: row k of every per-step array is the message stamped t_k.
+Not in the bag (NaN): the delivered wrench u_act, NEES, and the EKF's attitude variances in body
+axes (the bag has the world-axes pose covariance); the twist variances are exact.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+from ea_model.reference_state import reference_from_setpoint
+
+from ea_bringup.bag import read_bag
+from ea_bringup.closed_loop import FlightRecord
+from ea_bringup.loop_config import FlightConfig
+
+
+def _ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _v(v) -> list[float]:
+    return [v.x, v.y, v.z]
+
+
+def _odom_state(m) -> list[float]:
+    p, tw = m.pose.pose, m.twist.twist
+    q = p.orientation
+    return [*_v(p.position), *_v(tw.linear), q.w, q.x, q.y, q.z, *_v(tw.angular)]
+
+
+def bag_arrays(bag_dir: Path | str, topics: Iterable[str] | None = None) -> dict[str, dict[int, object]]:
+    """``{topic: {stamp_ns: row}}`` of the per-step topics (rows as lists / dicts, see below)."""
+    wanted = set(topics) if topics is not None else None
+    out: dict[str, dict[int, object]] = {}
+    for topic, _type, _t, m in read_bag(bag_dir):
+        if wanted is not None and topic not in wanted:
+            continue
+        rows = out.setdefault(topic, {})
+        if topic in ("/sim/ground_truth", "/odom"):
+            rows[_ns(m.header.stamp)] = (_odom_state(m), list(m.twist.covariance), list(m.pose.covariance))
+        elif topic == "/cmd":
+            w = m.wrench
+            rows[_ns(m.header.stamp)] = [w.force.z, w.torque.x, w.torque.y, w.torque.z]
+        elif topic == "/reference":
+            pt = m.points[0]
+            tr = pt.transforms[0]
+            rows[_ns(m.header.stamp)] = (
+                _v(tr.translation), [tr.rotation.w, tr.rotation.x, tr.rotation.y, tr.rotation.z],
+                _v(pt.velocities[0].linear), _v(pt.accelerations[0].linear), _v(pt.velocities[0].angular),
+                _v(pt.accelerations[0].angular))
+        elif topic == "/controller/diagnostics":
+            rows[_ns(m.header.stamp)] = {kv.key: kv.value for kv in m.status[0].values}
+        elif topic == "/clock":
+            rows[_ns(m.clock)] = None
+    return out
+
+
+def record_from_bag(bag_dir: Path | str, config: FlightConfig) -> FlightRecord:
+    """The FlightRecord of a graph run (steps where every per-step topic is present)."""
+    topics = ("/sim/ground_truth", "/odom", "/cmd", "/reference", "/controller/diagnostics")
+    data = bag_arrays(bag_dir, topics)
+    stamps = sorted(set.intersection(*(set(data.get(t, {})) for t in topics)))
+    dt = config.settings.dt
+    n = len(stamps)
+    x_true = np.array([data["/sim/ground_truth"][s][0] for s in stamps]).reshape(n, 13)
+    x_hat = np.array([data["/odom"][s][0] for s in stamps]).reshape(n, 13)
+    pdiag = np.full((n, 12), np.nan)
+    for i, s in enumerate(stamps):
+        twist = np.array(data["/odom"][s][1]).reshape(6, 6)
+        pose = np.array(data["/odom"][s][2]).reshape(6, 6)
+        pdiag[i, 0:3] = np.diag(pose)[0:3]
+        pdiag[i, 3:6] = np.diag(twist)[0:3]
+        pdiag[i, 9:12] = np.diag(twist)[3:6]
+    ref12 = []
+    for s in stamps:
+        pos, q, vel, acc, rates, dw = data["/reference"][s]
+        ref12.append(reference_from_setpoint(s * 1e-9, pos, q, vel, acc, rates, dw, config.vehicle).state12())
+    diags = [data["/controller/diagnostics"][s] for s in stamps]
+    return FlightRecord(
+        time=np.array([round(s / (dt * 1e9)) * dt for s in stamps]),
+        x_true=x_true,
+        x_hat=x_hat,
+        covariance_diag=pdiag,
+        reference12=np.array(ref12).reshape(n, 12),
+        u_cmd=np.array([data["/cmd"][s] for s in stamps]).reshape(n, 4),
+        u_act=np.full((n, 4), np.nan),
+        det_correlation=np.array([float(d["det_corr"]) for d in diags]),
+        awareness_norm=np.array([float(d["delta_norm"]) for d in diags]),
+        ea_active=np.array([d["mode"] == "ea" for d in diags], dtype=bool),
+        saturated=np.array([d["saturated"] == "true" for d in diags], dtype=bool),
+        nees=np.full(n, np.nan),
+    )

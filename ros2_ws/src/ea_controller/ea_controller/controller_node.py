@@ -1,0 +1,172 @@
+"""ea_controller: (EA-)INDI on /odom and /reference, matched by stamp; publishes /cmd(t_k).
+
+cmd_k is computed when both /odom(t_k) and /reference(t_k) are present. The reference is rebuilt
+with ea_model.reference_state.reference_from_setpoint (the ROS-free loop applies the same
+projection). ``controller.mode`` may change in flight; it applies at the next control step.
+Per-step diagnostics (det_corr, delta_norm, mode, saturated) go to /controller/diagnostics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from ea_model.config import field_specs, from_params
+from ea_model.node_support import (
+    PROTOCOL_QOS,
+    declare_config,
+    declare_graph_parameters,
+    wait_all_acked,
+    wait_for_subscribers,
+)
+from ea_model.params import VehicleParams
+from ea_model.reference_state import reference_from_setpoint
+from ea_model.ros_messages import (
+    controller_diagnostics_to_message,
+    message_to_manifest,
+    message_to_setpoint,
+    odometry_to_state,
+    odometry_twist_covariance,
+    step_of_stamp,
+    wrench_to_message,
+)
+from ea_model.settings import RunSettings
+from ea_reference.config import ReferenceConfig
+from ea_reference.reference import make_reference
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from ea_controller.config import MODES, controller_config_from_params, controller_field_specs
+from ea_controller.indi import controller_init, controller_step
+from ea_controller.virtual_input import lqr_gain
+
+
+def controller_parameter_specs() -> dict:
+    specs = {}
+    specs.update(field_specs(RunSettings, ""))
+    specs.update(field_specs(VehicleParams, "vehicle."))
+    specs.update(controller_field_specs())
+    specs.update(field_specs(ReferenceConfig, "reference."))
+    return specs
+
+
+class ControllerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("ea_controller")
+        flat = declare_config(self, controller_parameter_specs())
+        self.graph = declare_graph_parameters(self)
+        src = "ea_controller parameters"
+        self.dt = from_params(RunSettings, flat, "", src).dt
+        self.vehicle = from_params(VehicleParams, flat, "vehicle.", src)
+        self.config = controller_config_from_params({k: v for k, v in flat.items() if k.startswith("controller.")},
+                                                    src)
+        self.gain = lqr_gain(self.config.lqr)
+        ref0 = make_reference(from_params(ReferenceConfig, flat, "reference.", src)).at(0.0, self.vehicle)
+        self.state = controller_init([ref0.thrust, 0.0, 0.0, 0.0], self.config.mode)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.odom: dict[int, Odometry] = {}
+        self.refs: dict[int, MultiDOFJointTrajectory] = {}
+        self.k = 0
+        self.done_steps: int | None = None
+        self.ready = False
+        self.last_progress = time.monotonic()
+        self.pubs = {
+            "/cmd": self.create_publisher(WrenchStamped, "/cmd", PROTOCOL_QOS),
+            "/controller/diagnostics": self.create_publisher(DiagnosticArray, "/controller/diagnostics",
+                                                             PROTOCOL_QOS),
+        }
+        self.create_subscription(Odometry, "/odom", self._on_odom, PROTOCOL_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, "/reference", self._on_reference, PROTOCOL_QOS)
+        self.create_subscription(DiagnosticArray, "/sim/step", self._on_manifest, PROTOCOL_QOS)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "controller.mode":
+                if p.value not in MODES:
+                    return SetParametersResult(successful=False, reason=f"mode must be one of {', '.join(MODES)}")
+                self.config = dataclasses.replace(self.config, mode=p.value)
+        return SetParametersResult(successful=True)
+
+    def _k(self, msg) -> int:
+        return step_of_stamp(msg.header.stamp, self.dt)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        self.odom[self._k(msg)] = msg
+        self._advance()
+
+    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        self.refs[self._k(msg)] = msg
+        self._advance()
+
+    def _on_manifest(self, msg: DiagnosticArray) -> None:
+        manifest = message_to_manifest(msg)
+        if manifest.done:
+            self.done_steps = manifest.steps
+
+    def _advance(self) -> None:
+        if not self.ready:
+            return
+        while self.k in self.odom and self.k in self.refs:
+            k = self.k
+            odom = self.odom.pop(k)
+            sp = message_to_setpoint(self.refs.pop(k))
+            ref = reference_from_setpoint(k * self.dt, sp.position, sp.quaternion, sp.velocity, sp.acceleration,
+                                          sp.body_rates, sp.body_angular_acceleration, self.vehicle)
+            u_cmd, self.state, diag = controller_step(
+                self.state, odometry_to_state(odom), odometry_twist_covariance(odom), ref, self.config,
+                self.vehicle, self.dt, self.gain)
+            self.pubs["/cmd"].publish(wrench_to_message(u_cmd, k, self.dt))
+            self.pubs["/controller/diagnostics"].publish(controller_diagnostics_to_message(
+                diag.det_correlation, diag.awareness_norm, diag.mode, diag.saturated, k, self.dt))
+            self.k = k + 1
+            self.last_progress = time.monotonic()
+
+    def missing(self) -> str:
+        names = [t for t, buf in (("/odom", self.odom), ("/reference", self.refs)) if self.k not in buf]
+        return ", ".join(f"{t}(step {self.k})" for t in names)
+
+    def run(self, executor) -> None:
+        wait_for_subscribers(self, executor, self.pubs, self.graph["expected_subscribers"],
+                             self.graph["startup_timeout_s"])
+        self.ready = True
+        self._advance()
+        self.last_progress = time.monotonic()
+        timeout = self.graph["step_timeout_s"]
+        while self.done_steps is None or self.k < self.done_steps:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - self.last_progress > timeout:
+                raise RuntimeError(f"ea_controller: timeout after {timeout:g} s waiting for {self.missing()}")
+        wait_all_acked(self, self.pubs)
+        self.get_logger().info(f"done after {self.k} steps")
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    code = 0
+    node = None
+    try:
+        node = ControllerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    except Exception as err:
+        print(f"ea_controller: error: {err}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""ea_estimator: the EKF node, sequenced by stamps (not arrival order).
+
+Step k: once the EKF has been predicted to t_k (with /cmd(t_{k-1}) for k > 0), the manifest
+/sim/step(t_k) and every sample it lists have arrived, the samples are fused and /odom(t_k) is
+published (pose covariance = pose_covariance, twist covariance = the full 6x6 twist_covariance).
+Then /cmd(t_k) predicts to t_{k+1}. The node ends after the done manifest.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from ea_model.config import field_specs, from_params
+from ea_model.node_support import (
+    PROTOCOL_QOS,
+    declare_config,
+    declare_graph_parameters,
+    wait_all_acked,
+    wait_for_subscribers,
+)
+from ea_model.params import VehicleParams
+from ea_model.ros_messages import (
+    imu_to_samples,
+    message_to_manifest,
+    message_to_wrench,
+    position_to_sample,
+    state_to_odometry,
+    step_of_stamp,
+    velocity_to_sample,
+)
+from ea_model.settings import RunSettings
+from ea_reference.config import ReferenceConfig
+from ea_reference.reference import make_reference
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+
+from ea_estimator.config import EstimatorConfig
+from ea_estimator.ekf import ekf_fuse, ekf_init, ekf_predict, pose_covariance, twist_covariance
+
+
+def estimator_parameter_specs() -> dict:
+    specs = {}
+    specs.update(field_specs(RunSettings, ""))
+    specs.update(field_specs(VehicleParams, "vehicle."))
+    specs.update(field_specs(EstimatorConfig, "estimator."))
+    specs.update(field_specs(ReferenceConfig, "reference."))
+    return specs
+
+
+class EstimatorNode(Node):
+    def __init__(self) -> None:
+        super().__init__("ea_estimator", start_parameter_services=False)
+        flat = declare_config(self, estimator_parameter_specs())
+        self.graph = declare_graph_parameters(self)
+        src = "ea_estimator parameters"
+        self.dt = from_params(RunSettings, flat, "", src).dt
+        self.vehicle = from_params(VehicleParams, flat, "vehicle.", src)
+        self.config = from_params(EstimatorConfig, flat, "estimator.", src)
+        ref0 = make_reference(from_params(ReferenceConfig, flat, "reference.", src)).at(0.0, self.vehicle)
+        self.ekf = ekf_init(ref0.state13(), [ref0.thrust, 0.0, 0.0, 0.0], self.config, 0.0)
+        self.k = 0  # next step to fuse
+        self.predicted = True  # the EKF is at t_k
+        self.manifests: dict[int, object] = {}
+        self.samples: dict[tuple[int, str], list] = {}
+        self.cmds: dict[int, object] = {}
+        self.done_steps: int | None = None
+        self.ready = False
+        self.last_progress = time.monotonic()
+        self.pubs = {"/odom": self.create_publisher(Odometry, "/odom", PROTOCOL_QOS)}
+        self.create_subscription(DiagnosticArray, "/sim/step", self._on_manifest, PROTOCOL_QOS)
+        self.create_subscription(Imu, "/imu", lambda m: self._on_sample("/imu", m), PROTOCOL_QOS)
+        self.create_subscription(PoseWithCovarianceStamped, "/position",
+                                 lambda m: self._on_sample("/position", m), PROTOCOL_QOS)
+        self.create_subscription(TwistWithCovarianceStamped, "/velocity",
+                                 lambda m: self._on_sample("/velocity", m), PROTOCOL_QOS)
+        self.create_subscription(WrenchStamped, "/cmd", self._on_cmd, PROTOCOL_QOS)
+
+    def _k(self, msg) -> int:
+        return step_of_stamp(msg.header.stamp, self.dt)
+
+    def _on_manifest(self, msg: DiagnosticArray) -> None:
+        manifest = message_to_manifest(msg)
+        if manifest.done:
+            self.done_steps = manifest.steps
+        else:
+            self.manifests[manifest.step] = manifest
+        self._advance()
+
+    def _on_sample(self, topic: str, msg) -> None:
+        k = self._k(msg)
+        t = k * self.dt
+        if topic == "/imu":
+            samples = imu_to_samples(msg, t)
+        elif topic == "/position":
+            samples = [position_to_sample(msg, t)]
+        else:
+            samples = [velocity_to_sample(msg, t)]
+        self.samples[(k, topic)] = samples
+        self._advance()
+
+    def _on_cmd(self, msg: WrenchStamped) -> None:
+        self.cmds[self._k(msg)] = message_to_wrench(msg)
+        self._advance()
+
+    def _advance(self) -> None:
+        if not self.ready:
+            return
+        while True:
+            k = self.k
+            if not self.predicted:
+                if k - 1 not in self.cmds:
+                    return
+                ekf_predict(self.ekf, self.cmds.pop(k - 1), self.dt, self.vehicle, self.config)
+                self.predicted = True
+            manifest = self.manifests.get(k)
+            if manifest is None or any((k, topic) not in self.samples for topic in manifest.topics):
+                return
+            del self.manifests[k]
+            samples = [s for topic in manifest.topics for s in self.samples.pop((k, topic))]
+            ekf_fuse(self.ekf, samples, self.vehicle, self.config)
+            self.pubs["/odom"].publish(state_to_odometry(
+                self.ekf.x, k, self.dt, pose_covariance(self.ekf), twist_covariance(self.ekf)))
+            self.k = k + 1
+            self.predicted = False
+            self.last_progress = time.monotonic()
+
+    def finished(self) -> bool:
+        return self.done_steps is not None and self.k >= self.done_steps
+
+    def missing(self) -> str:
+        k = self.k
+        if not self.predicted:
+            return f"/cmd(step {k - 1})"
+        manifest = self.manifests.get(k)
+        if manifest is None:
+            return f"/sim/step(step {k})"
+        return ", ".join(f"{t}(step {k})" for t in manifest.topics if (k, t) not in self.samples)
+
+    def run(self, executor) -> None:
+        wait_for_subscribers(self, executor, self.pubs, self.graph["expected_subscribers"],
+                             self.graph["startup_timeout_s"])
+        self.ready = True
+        self._advance()
+        self.last_progress = time.monotonic()
+        timeout = self.graph["step_timeout_s"]
+        while not self.finished():
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - self.last_progress > timeout:
+                raise RuntimeError(f"ea_estimator: timeout after {timeout:g} s at step {self.k} waiting for "
+                                   f"{self.missing()}")
+        wait_all_acked(self, self.pubs)
+        self.get_logger().info(f"done after {self.k} steps")
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    code = 0
+    node = None
+    try:
+        node = EstimatorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    except Exception as err:
+        print(f"ea_estimator: error: {err}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

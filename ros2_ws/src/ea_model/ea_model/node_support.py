@@ -1,0 +1,116 @@
+"""Shared rclpy plumbing of the lockstep node graph: QoS, parameter declaration, start-up matching.
+
+Only the nodes import this module (it imports rclpy); conversions live in ea_model.ros_messages.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ea_model.config import allowed_text
+
+# Every protocol topic: nothing may be dropped (lockstep by stamp, bursts at the end of a run).
+PROTOCOL_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+)
+
+GRAPH_PARAMETERS = {
+    "expected_subscribers": (
+        [""], "per published topic 'topic:count': start only when that many subscriptions matched"
+    ),
+    "startup_timeout_s": (30.0, "give up when the expected subscribers have not matched by then [s]"),
+    "step_timeout_s": (10.0, "give up when a step's inputs have not arrived by then [s]"),
+}
+
+_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+_ARRAY_TYPES = {bool: ParameterType.PARAMETER_BOOL_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
+                float: ParameterType.PARAMETER_DOUBLE_ARRAY, str: ParameterType.PARAMETER_STRING_ARRAY}
+
+
+def descriptor(name: str, default: Any, meta: Mapping[str, Any]) -> ParameterDescriptor:
+    """A ParameterDescriptor from the dataclass spec metadata (description, range, read-only)."""
+    desc = ParameterDescriptor(name=name)
+    kind = type(default[0]) if isinstance(default, list) and default else type(default)
+    desc.type = (_ARRAY_TYPES if isinstance(default, list) else _TYPES).get(kind, ParameterType.PARAMETER_NOT_SET)
+    text = str(meta.get("description", ""))
+    if meta.get("minimum") is not None or meta.get("maximum") is not None or meta.get("choices"):
+        text += f" (allowed: {allowed_text(meta)})"
+    desc.description = text
+    desc.read_only = bool(meta.get("read_only", True))
+    lo, hi = meta.get("minimum"), meta.get("maximum")
+    if not isinstance(default, list) and (lo is not None or hi is not None):
+        if kind is float:
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=-math.inf if lo is None else float(lo), to_value=math.inf if hi is None else float(hi),
+                step=0.0)]
+        elif kind is int:
+            desc.integer_range = [IntegerRange(
+                from_value=-(2**62) if lo is None else int(lo), to_value=2**62 if hi is None else int(hi), step=1)]
+    return desc
+
+
+def declare_config(node: Node, specs: Mapping[str, tuple[Any, Mapping[str, Any]]]) -> dict[str, Any]:
+    """Declare every ``{name: (default, metadata)}`` parameter; return the flat values it got."""
+    flat: dict[str, Any] = {}
+    for name, (default, meta) in specs.items():
+        value = node.declare_parameter(name, default, descriptor(name, default, meta)).value
+        flat[name] = list(value) if isinstance(value, list | tuple) or hasattr(value, "tolist") else value
+    return flat
+
+
+def declare_graph_parameters(node: Node) -> dict[str, Any]:
+    out = {}
+    for name, (default, text) in GRAPH_PARAMETERS.items():
+        desc = ParameterDescriptor(name=name, description=text, read_only=True)
+        out[name] = node.declare_parameter(name, default, desc).value
+    out["expected_subscribers"] = parse_expected(out["expected_subscribers"])
+    return out
+
+
+def parse_expected(items: list[str]) -> dict[str, int]:
+    """['/odom:3', ...] → {'/odom': 3}."""
+    out = {}
+    for item in items:
+        if not item:
+            continue
+        topic, _, count = item.rpartition(":")
+        out[topic] = int(count)
+    return out
+
+
+def wait_for_subscribers(node: Node, executor, publishers: Mapping[str, Any], expected: Mapping[str, int],
+                         timeout_s: float) -> None:
+    """Spin until every publisher has its expected number of matched subscriptions.
+
+    Raises RuntimeError naming the topics still missing subscribers at the timeout.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        missing = {topic: (publishers[topic].get_subscription_count(), n) for topic, n in expected.items()
+                   if topic in publishers and publishers[topic].get_subscription_count() < n}
+        if not missing:
+            return
+        if time.monotonic() > deadline:
+            text = ", ".join(f"{t} ({have}/{n} subscribers)" for t, (have, n) in sorted(missing.items()))
+            raise RuntimeError(f"{node.get_name()}: start-up timeout after {timeout_s:g} s waiting for {text}")
+        executor.spin_once(timeout_sec=0.01)
+
+
+def wait_all_acked(node: Node, publishers: Mapping[str, Any], timeout_s: float = 5.0) -> bool:
+    """Wait until every subscriber acknowledged everything published; log the topics that did not."""
+    from rclpy.duration import Duration
+
+    ok = True
+    for topic, pub in publishers.items():
+        if not pub.wait_for_all_acked(Duration(seconds=timeout_s)):
+            node.get_logger().warning(f"not all subscribers acknowledged {topic}")
+            ok = False
+    return ok
