@@ -1,0 +1,200 @@
+"""docs/results.md: the paper's Table t:err_1 beside ours, consistency, figures, plain statements.
+
+Everything on the page is computed from the sweep's rows; the header names the command and the
+git revision. Nothing is hand-edited.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from ea_bringup.plotting import MODE_COLOURS
+from ea_bringup.provenance import stamp
+from ea_bringup.sweep import METRICS
+
+PAPER_TABLE = Path(__file__).resolve().parents[2] / "ea_model" / "ea_model" / "data" / "table_tracking_rmse.csv"
+COLUMN_TITLES = {
+    "est_pos_rmse_m": ("est. pos [mm]", 1000.0),
+    "est_yaw_rmse_deg": ("est. yaw [°]", 1.0),
+    "trk_pos_rmse_m": ("trk. pos [m]", 1.0),
+    "trk_yaw_rmse_deg": ("trk. yaw [°]", 1.0),
+}
+PAPER_COLUMNS = {"est_pos_rmse_m": "est_pos_rmse_mm", "est_yaw_rmse_deg": "est_yaw_rmse_deg",
+                 "trk_pos_rmse_m": "trk_pos_rmse_m", "trk_yaw_rmse_deg": "trk_yaw_rmse_deg"}
+
+
+def paper_table() -> dict[tuple[float, str], dict[str, float]]:
+    """{(period, controller): row} of the paper's Table t:err_1 (copied CSV)."""
+    rows = [line for line in PAPER_TABLE.read_text().splitlines() if not line.startswith("#")]
+    out = {}
+    for row in csv.DictReader(rows):
+        out[(float(row["period_s"]), row["controller"])] = {k: float(v) for k, v in row.items() if k != "controller"}
+    return out
+
+
+def _fmt(value: float, scale: float = 1.0) -> str:
+    return "—" if value is None or not math.isfinite(value) else f"{value * scale:.3g}"
+
+
+def _pm(entry: dict, mode: str, metric: str, scale: float) -> str:
+    mean, std = entry.get(f"{mode}_{metric}_mean", math.nan), entry.get(f"{mode}_{metric}_std", math.nan)
+    return f"{_fmt(mean, scale)} ± {_fmt(std, scale)}"
+
+
+def rmse_vs_speed_figure(aggregates: Sequence[dict], path: Path) -> Path:
+    """Four RMSE columns vs mean speed flown, both modes with 95 % CI bars, one line style per preset."""
+    from scipy import stats
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7.5), dpi=100)
+    styles = {"paper_text": "-", "paper_code": "--"}
+    for ax, metric in zip(axes.flat, METRICS, strict=True):
+        title, scale = COLUMN_TITLES[metric]
+        for preset in sorted({a["preset"] for a in aggregates}):
+            group = sorted((a for a in aggregates if a["preset"] == preset), key=lambda a: a["mean_speed_mps"])
+            speed = [a["mean_speed_mps"] for a in group]
+            for mode in ("baseline", "ea"):
+                mean = np.array([a[f"{mode}_{metric}_mean"] for a in group]) * scale
+                std = np.array([a[f"{mode}_{metric}_std"] for a in group]) * scale
+                n = np.array([a[f"{mode}_n"] for a in group])
+                half = np.where(n > 1, stats.t.ppf(0.975, np.maximum(n - 1, 1)) * std / np.sqrt(n), 0.0)
+                ax.errorbar(speed, mean, yerr=np.nan_to_num(half), color=MODE_COLOURS[mode],
+                            linestyle=styles.get(preset, ":"), marker="o", markersize=3, capsize=3,
+                            label=f"{preset} {mode}")
+        ax.set_xlabel("mean speed flown [m/s]")
+        ax.set_ylabel(title)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def awareness_figures(records: dict[tuple[str, float, str], object], out_dir: Path) -> list[Path]:
+    """Per preset: lateral velocity and roll (fig:EA_aware_1) and det Σ̄ (fig:EA_2) over time."""
+    from ea_model.rotations import euler_zyx_from_quat, quat_to_rotmat
+
+    paths = []
+    colours = {2.0: "#1f77b4", 5.0: "#2ca02c", 8.0: "#d62728"}
+    for preset in sorted({k[0] for k in records}):
+        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), dpi=100, sharex=True)
+        for (p, velocity, mode), record in sorted(records.items()):
+            if p != preset:
+                continue
+            style = "--" if mode == "baseline" else "-"
+            colour = colours.get(velocity, "0.3")
+            vy = [(quat_to_rotmat(x[6:10]) @ x[3:6])[1] for x in record.x_true]
+            roll = [math.degrees(euler_zyx_from_quat(x[6:10])[0]) for x in record.x_true]
+            axes[0].plot(record.time, vy, color=colour, linestyle=style, linewidth=1, label=f"{velocity:g} m/s {mode}")
+            axes[1].plot(record.time, roll, color=colour, linestyle=style, linewidth=1)
+            axes[2].plot(record.time, record.det_correlation, color=colour, linestyle=style, linewidth=1)
+        for ax in axes:
+            ax.axvspan(2.0, 4.0, color="#d62728", alpha=0.08, linewidth=0)
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("v_y^I [m/s]")
+        axes[1].set_ylabel("roll φ [°]")
+        axes[2].set_ylabel("det Σ̄")
+        axes[2].set_xlabel("t [s]")
+        axes[0].legend(fontsize=7, ncol=3)
+        fig.suptitle(f"awareness maneuver ({preset}): baseline dashed, EA solid")
+        fig.tight_layout()
+        path = out_dir / f"awareness_{preset}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def statements(aggregates: Sequence[dict]) -> list[str]:
+    """Plain findings derived from the numbers: where EA's paired CI excludes zero, and which way."""
+    paper = paper_table()
+    lines = []
+    for entry in aggregates:
+        for metric in ("trk_pos_rmse_m", "est_pos_rmse_m"):
+            low = entry.get(f"improvement_{metric}_low", math.nan)
+            high = entry.get(f"improvement_{metric}_high", math.nan)
+            mean = entry.get(f"improvement_{metric}_pct", math.nan)
+            if not math.isfinite(mean):
+                continue
+            key = (entry["period_s"], "baseline")
+            claim = ""
+            if key in paper and (entry["period_s"], "ea") in paper:
+                b, e = paper[key][PAPER_COLUMNS[metric]], paper[(entry["period_s"], "ea")][PAPER_COLUMNS[metric]]
+                claim = f"; the paper reports {100 * (b - e) / b:+.1f} %"
+            verdict = ("EA better" if low > 0 else "EA worse" if high < 0 else "no significant difference")
+            lines.append(f"* {entry['preset']}, T = {entry['period_s']:g} s ({entry['mean_speed_mps']:.2f} m/s mean), "
+                         f"{COLUMN_TITLES[metric][0]}: {verdict} — improvement {mean:+.2f} % "
+                         f"[{low:+.2f}, {high:+.2f}] (95 % CI, {entry.get('paired_n', 0)} paired seeds){claim}.")
+    return lines
+
+
+def write_page(command: str, out: Path, aggregates: Sequence[dict], nees: Sequence[dict], settings: dict,
+               figures: dict[str, Path]) -> Path:
+    """Render docs/results.md."""
+    paper = paper_table()
+    lines = ["# Time-domain results: baseline INDI vs EA-INDI through the node graph", "", stamp(command), "",
+             "## What was flown", ""]
+    lines += [f"* {k}: {v}" for k, v in settings.items()]
+    lines += ["", "Each flight is the real node graph (five processes, lockstep, recorded to an MCAP bag) scored "
+              "from its bag. est = truth vs /odom, trk = truth vs /reference. EA and baseline flights with the "
+              "same seed share every random stream, so improvements are seed-paired "
+              "(100 (baseline − EA) / baseline, positive = EA better) with Student-t 95 % intervals.", ""]
+    for preset in sorted({a["preset"] for a in aggregates}):
+        lines += [f"## Table t:err_1, preset `{preset}`", "",
+                  "| T [s] | mean / max speed flown [m/s] | column | baseline (mean ± std) | EA (mean ± std) | "
+                  "improvement [95 % CI] | paper baseline | paper EA | paper label [m/s] |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for entry in (a for a in aggregates if a["preset"] == preset):
+            for metric in METRICS:
+                title, scale = COLUMN_TITLES[metric]
+                pb = paper.get((entry["period_s"], "baseline"), {})
+                pe = paper.get((entry["period_s"], "ea"), {})
+                improvement = entry.get(f"improvement_{metric}_pct", math.nan)
+                ci = (f"{improvement:+.1f} % [{entry[f'improvement_{metric}_low']:+.1f}, "
+                      f"{entry[f'improvement_{metric}_high']:+.1f}]") if math.isfinite(improvement) else "—"
+                lines.append(
+                    f"| {entry['period_s']:g} | {entry['mean_speed_mps']:.2f} / {entry['max_speed_mps']:.2f} | "
+                    f"{title} | "
+                    f"{_pm(entry, 'baseline', metric, scale)} | {_pm(entry, 'ea', metric, scale)} | {ci} | "
+                    f"{_fmt(pb.get(PAPER_COLUMNS[metric]))} | {_fmt(pe.get(PAPER_COLUMNS[metric]))} | "
+                    f"{_fmt(pb.get('velocity_mps'))} |")
+            lines.append(
+                f"| {entry['period_s']:g} | | saturated steps | "
+                f"{_fmt(entry.get('baseline_saturation_fraction_mean', math.nan), 100)} % | "
+                f"{_fmt(entry.get('ea_saturation_fraction_mean', math.nan), 100)} % | | | | |")
+        lines.append("")
+    lines += ["Paper numbers: Table t:err_1 (`ea_model/data/table_tracking_rmse.csv`). The paper's velocity labels "
+              "do not follow from its geometry and periods (see README); the speeds above are those flown.", "",
+              f"![RMSE vs speed]({figures['rmse'].relative_to(out.parent)})", "",
+              "## Estimator consistency (marginal NEES per run, expected 6; per-step 95 % band [1.24, 14.45])", "",
+              "| preset | reference | T or v_y | mode | runs | pose NEES | twist NEES | pose steps in band | "
+              "twist steps in band |", "|---|---|---|---|---|---|---|---|---|"]
+    for row in nees:
+        lines.append(f"| {row['preset']} | {row['reference']} | {row['value']:g} | {row['mode']} | {row['runs']} | "
+                     f"{row['pose_nees']:.2f} | {row['twist_nees']:.2f} | {100 * row['pose_in_band']:.0f} % | "
+                     f"{100 * row['twist_in_band']:.0f} % |")
+    lines += ["", "## What reproduces and what does not (generated from the numbers above)", ""]
+    lines += statements(aggregates)
+    lines += ["", "Known differences from the paper's setting: the public code measures the whole state almost "
+              "noise-free (preset `paper_code`) while the text states 10 Hz fixes with σ ≈ 1.5 m (preset "
+              "`paper_text`); the public code's LQR yaw loop is unstable at 1 kHz with the 5 ms actuator lag "
+              "and limit-cycles in saturation (see the saturated-steps rows).", ""]
+    if figures.get("awareness"):
+        lines += ["## Awareness maneuver (fig:EA_aware_1, fig:EA_2)", "",
+                  "Hover, lateral velocity step v_ref,y ∈ {2, 5, 8} m/s for 2 s from t = 2 s (edges smoothed "
+                  "over `reference.step_rise_s`), then hover.", ""]
+        lines += [f"![awareness]({p.relative_to(out.parent)})" for p in figures["awareness"]]
+        lines.append("")
+    out.write_text("\n".join(lines) + "\n")
+    return out
