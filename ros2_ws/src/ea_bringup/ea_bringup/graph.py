@@ -38,9 +38,22 @@ NODE_MODULES = {
     "estimator": "ea_estimator.estimator_node",
     "reference": "ea_reference.reference_node",
     "controller": "ea_controller.controller_node",
+    # replays recorded messages in place of the sim (scripts/replay.py); not part of a flight
+    "replay": "ea_bringup.replay_node",
 }
-ALL_NODES = tuple(NODE_MODULES)
+ALL_NODES = ("recorder", "sim", "estimator", "reference", "controller")
 SIM_TIME_NODES = ("recorder", "estimator", "reference", "controller")
+#: Topics each node publishes (the recorder waits for these, per the done manifest, before closing).
+PUBLISHED = {
+    "sim": ("/clock", "/sim/ground_truth", "/sim/applied_wrench", "/imu", "/position", "/velocity", "/sim/step"),
+    "estimator": ("/odom",),
+    "reference": ("/reference",),
+    "controller": ("/cmd", "/controller/diagnostics"),
+    "replay": ("/clock", "/sim/step", "/imu", "/position", "/velocity", "/cmd"),
+    "recorder": (),
+}
+#: What an external replay (scripts/replay.py) publishes into a graph without the sim by default.
+REPLAY_TOPICS = ("/imu", "/position", "/velocity", "/cmd")
 
 
 class GraphError(RuntimeError):
@@ -105,21 +118,43 @@ def expected_subscribers(nodes: Sequence[str]) -> dict[str, dict[str, int]]:
     def n(*names: str) -> int:
         return sum(1 for name in names if has(name))
 
+    # + the use_sim_time /clock subscription of every sim-time node
+    clock = n("reference", "recorder") + n(*SIM_TIME_NODES)
+    step = n("estimator", "controller", "reference", "recorder")
     return {
         "sim": {
-            # + the use_sim_time /clock subscription of every sim-time node
-            "/clock": n("reference", "recorder") + n(*SIM_TIME_NODES),
+            "/clock": clock,
             "/sim/ground_truth": n("recorder"),
+            "/sim/applied_wrench": n("recorder"),
             "/imu": n("estimator", "recorder"),
             "/position": n("estimator", "recorder"),
             "/velocity": n("estimator", "recorder"),
-            "/sim/step": n("estimator", "controller", "reference", "recorder"),
+            "/sim/step": step,
         },
-        "estimator": {"/odom": n("controller", "recorder", "sim")},
+        "replay": {
+            "/clock": clock,
+            "/sim/step": step,
+            "/imu": n("estimator", "recorder"),
+            "/position": n("estimator", "recorder"),
+            "/velocity": n("estimator", "recorder"),
+            "/cmd": n("sim", "estimator", "recorder"),
+        },
+        "estimator": {"/odom": n("controller", "recorder", "sim", "replay")},
         "reference": {"/reference": n("controller", "recorder", "sim")},
         "controller": {"/cmd": n("sim", "estimator", "recorder"), "/controller/diagnostics": n("recorder")},
         "recorder": {},
     }
+
+
+def recorder_wait_topics(nodes: Sequence[str], external: Sequence[str] | None = None) -> list[str]:
+    """The topics the recorder waits for after the done manifest: those the graph's nodes publish, plus
+    ``external`` (published from outside the graph; default: a replay's /clock, /sim/step and
+    REPLAY_TOPICS when the graph has no sim)."""
+    topics = [t for node in nodes for t in PUBLISHED.get(node, ())]
+    if external is None:
+        external = () if "sim" in nodes or "replay" in nodes else ("/clock", "/sim/step", *REPLAY_TOPICS)
+    topics += list(external)
+    return list(dict.fromkeys(topics)) or [""]
 
 
 def _ros_list(items: Sequence[str]) -> str:
@@ -201,11 +236,17 @@ def run_graph(
     nodes: Sequence[str] = ALL_NODES,
     timeout_s: float | None = None,
     on_started: Callable[[Mapping[str, subprocess.Popen]], None] | None = None,
+    node_parameters: Mapping[str, Sequence[str]] | None = None,
+    recorder_wait: Sequence[str] | None = None,
 ) -> Path:
     """Fly ``preset`` (+ overrides) for ``duration_s`` through the node graph; return the bag dir.
 
     Raises GraphError naming the failing node. ``timeout_s`` (default 60 s + 20x the flight) bounds
     the whole run. ``on_started(procs)`` is called once all children are started (tests use it).
+    ``nodes`` may be a sub-graph, e.g. ("estimator", "recorder") fed by a replay (scripts/replay.py,
+    or the "replay" node with ``node_parameters={"replay": ["source_bag:=DIR", ...]}``); extra
+    ``-p name:=value`` items per node go in ``node_parameters``; ``recorder_wait`` replaces the
+    topics the recorder waits for before closing (default recorder_wait_topics(nodes)).
     """
     unknown = [n for n in nodes if n not in NODE_MODULES]
     if unknown:
@@ -223,10 +264,15 @@ def run_graph(
     profile = out_dir / "fastdds.xml"
     profile.write_text(FASTDDS_PROFILE)
     env = child_environment(domain_id, profile)
+    # nodes declare their parameters once the recorder listens (their /parameter_events get recorded)
+    env["EA_PARAMETER_EVENT_SUBSCRIBERS"] = "1" if "recorder" in nodes else "0"
     extra: dict[str, list[str]] = {
-        "recorder": [f"bag_dir:={bag_dir}", f"run_params_file:={params_file}"],
+        "recorder": [f"bag_dir:={bag_dir}", f"run_params_file:={params_file}",
+                     f"wait_topics:={_ros_list(recorder_wait or recorder_wait_topics(nodes))}"],
         "sim": [f"real_time:={'true' if real_time else 'false'}"],
     }
+    for node, items_ in (node_parameters or {}).items():
+        extra.setdefault(node, []).extend(items_)
     if timeout_s is None:
         timeout_s = 60.0 + 20.0 * config.plant.duration_s
     procs: dict[str, subprocess.Popen] = {}

@@ -23,7 +23,8 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
 DURATION = 0.3
-PER_STEP = ("/clock", "/sim/ground_truth", "/odom", "/reference", "/cmd", "/controller/diagnostics")
+PER_STEP = ("/clock", "/sim/ground_truth", "/sim/applied_wrench", "/odom", "/reference", "/cmd",
+            "/controller/diagnostics")
 
 
 def _fly(tmp_path, preset, overrides, domain_id):
@@ -77,6 +78,9 @@ def test_graph_paper_text_baseline(tmp_path):
     assert counts["/position"] == steps // 100  # 10 Hz
     assert counts["/velocity"] == 0
     assert counts["/sim/step"] == steps + 1
+    # nodes declare their parameters once the recorder listens; /rosout is read TRANSIENT_LOCAL
+    assert counts["/parameter_events"] >= 100
+    assert counts["/rosout"] >= 5  # every node's start and "done" lines
     diff = _check_against_core(bag, config)
     _check_rosbags(bag, {t: steps for t in PER_STEP})
     print(f"paper_text baseline: {steps} steps, graph-core max diff {diff:.3g}, {wall:.1f} s wall")

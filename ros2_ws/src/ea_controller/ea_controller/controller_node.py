@@ -2,7 +2,11 @@
 
 cmd_k is computed when both /odom(t_k) and /reference(t_k) are present. The reference is rebuilt
 with ea_model.reference_state.reference_from_setpoint (the ROS-free loop applies the same
-projection). ``controller.mode`` may change in flight; it applies at the next control step.
+projection). ``controller.mode`` may change in flight (parameter services, e.g. scripts/set_mode.py);
+it applies at the next control step, i.e. the first step not yet published. Any other parameter
+change and any mode outside MODES is refused with a reason. A switch is logged (→ /rosout) with
+the sim time of the request and the first step it applies to; it also shows in /parameter_events
+and in the per-step ``mode`` of the diagnostics.
 Per-step diagnostics (det_corr, delta_norm, mode, saturated) go to /controller/diagnostics.
 """
 
@@ -12,14 +16,14 @@ import dataclasses
 import sys
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import field_specs, from_params
 from ea_model.node_support import (
     PROTOCOL_QOS,
     declare_config,
     declare_graph_parameters,
-    wait_all_acked,
+    finish,
+    spin_node,
     wait_for_subscribers,
 )
 from ea_model.params import VehicleParams
@@ -39,13 +43,14 @@ from ea_reference.reference import make_reference
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ea_controller.config import MODES, controller_config_from_params, controller_field_specs
 from ea_controller.indi import controller_init, controller_step
 from ea_controller.virtual_input import lqr_gain
+
+MODE_PARAMETER = "controller.mode"
 
 
 def controller_parameter_specs() -> dict:
@@ -70,6 +75,7 @@ class ControllerNode(Node):
         self.gain = lqr_gain(self.config.lqr)
         ref0 = make_reference(from_params(ReferenceConfig, flat, "reference.", src)).at(0.0, self.vehicle)
         self.state = controller_init([ref0.thrust, 0.0, 0.0, 0.0], self.config.mode)
+        self.switches: list[tuple[int, str]] = []  # (first step in the new mode, mode)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.odom: dict[int, Odometry] = {}
         self.refs: dict[int, MultiDOFJointTrajectory] = {}
@@ -87,11 +93,28 @@ class ControllerNode(Node):
         self.create_subscription(DiagnosticArray, "/sim/step", self._on_manifest, PROTOCOL_QOS)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        """Only ``controller.mode`` may change in flight, to one of MODES; it applies at the next step.
+
+        rclpy refuses read-only parameters before this callback runs; this also refuses the writable
+        ones rclpy declares itself (use_sim_time). The whole request is atomic: one refusal, no change.
+        """
+        mode = None
         for p in params:
-            if p.name == "controller.mode":
-                if p.value not in MODES:
-                    return SetParametersResult(successful=False, reason=f"mode must be one of {', '.join(MODES)}")
-                self.config = dataclasses.replace(self.config, mode=p.value)
+            if p.name != MODE_PARAMETER:
+                return SetParametersResult(successful=False, reason=(
+                    f"ea_controller: only {MODE_PARAMETER} may change in flight; '{p.name}' is fixed for the run"))
+            if not isinstance(p.value, str) or p.value not in MODES:
+                return SetParametersResult(successful=False, reason=(
+                    f"ea_controller: invalid {MODE_PARAMETER} {p.value!r}; allowed values: {', '.join(MODES)}"))
+            mode = p.value
+        if mode is not None and mode != self.config.mode:
+            # Every step < self.k is already published; step self.k is the first one in the new mode.
+            sim_now = self.get_clock().now().nanoseconds * 1e-9
+            self.get_logger().info(
+                f"mode switch {self.config.mode} -> {mode}: requested at sim time {sim_now:.3f} s, "
+                f"effective from step {self.k} (t = {self.k * self.dt:.3f} s)")
+            self.config = dataclasses.replace(self.config, mode=mode)
+            self.switches.append((self.k, mode))
         return SetParametersResult(successful=True)
 
     def _k(self, msg) -> int:
@@ -143,29 +166,11 @@ class ControllerNode(Node):
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() - self.last_progress > timeout:
                 raise RuntimeError(f"ea_controller: timeout after {timeout:g} s waiting for {self.missing()}")
-        wait_all_acked(self, self.pubs)
-        self.get_logger().info(f"done after {self.k} steps")
+        finish(self, executor, self.pubs, f"done after {self.k} steps")
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    code = 0
-    node = None
-    try:
-        node = ControllerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    except Exception as err:
-        print(f"ea_controller: error: {err}", file=sys.stderr, flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(ControllerNode, "ea_controller", args)
 
 
 if __name__ == "__main__":

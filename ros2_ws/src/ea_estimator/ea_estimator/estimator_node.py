@@ -11,14 +11,14 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import field_specs, from_params
 from ea_model.node_support import (
     PROTOCOL_QOS,
     declare_config,
     declare_graph_parameters,
-    wait_all_acked,
+    finish,
+    spin_node,
     wait_for_subscribers,
 )
 from ea_model.params import VehicleParams
@@ -36,7 +36,6 @@ from ea_reference.config import ReferenceConfig
 from ea_reference.reference import make_reference
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
@@ -154,29 +153,11 @@ class EstimatorNode(Node):
             if time.monotonic() - self.last_progress > timeout:
                 raise RuntimeError(f"ea_estimator: timeout after {timeout:g} s at step {self.k} waiting for "
                                    f"{self.missing()}")
-        wait_all_acked(self, self.pubs)
-        self.get_logger().info(f"done after {self.k} steps")
+        finish(self, executor, self.pubs, f"done after {self.k} steps")
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    code = 0
-    node = None
-    try:
-        node = EstimatorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    except Exception as err:
-        print(f"ea_estimator: error: {err}", file=sys.stderr, flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(EstimatorNode, "ea_estimator", args)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ Only the nodes import this module (it imports rclpy); conversions live in ea_mod
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -28,6 +29,36 @@ GRAPH_PARAMETERS = {
     "startup_timeout_s": (30.0, "give up when the expected subscribers have not matched by then [s]"),
     "step_timeout_s": (10.0, "give up when a step's inputs have not arrived by then [s]"),
 }
+
+#: Environment variable (set by ea_bringup.graph for every child): how many /parameter_events
+#: subscriptions (the recorder's) must match before a node declares its parameters, so that their
+#: events are recorded. rcl's /parameter_events publishers are VOLATILE: events published before the
+#: match are lost (the two rclpy declares itself inside Node.__init__, use_sim_time and
+#: start_type_description_service, always are).
+PARAMETER_EVENT_SUBSCRIBERS_ENV = "EA_PARAMETER_EVENT_SUBSCRIBERS"
+
+
+def wait_for_parameter_event_subscribers(node: Node, timeout_s: float = 30.0) -> bool:
+    """Block (once per node) until $EA_PARAMETER_EVENT_SUBSCRIBERS subscriptions matched /parameter_events.
+
+    No spinning needed (matching happens in the middleware). On timeout: a warning, then go on.
+    """
+    if getattr(node, "_ea_parameter_events_matched", False):
+        return True
+    node._ea_parameter_events_matched = True
+    wanted = int(os.environ.get(PARAMETER_EVENT_SUBSCRIBERS_ENV, "0") or 0)
+    publisher = getattr(node, "_parameter_event_publisher", None)
+    if wanted <= 0 or publisher is None:
+        return True
+    deadline = time.monotonic() + timeout_s
+    while publisher.get_subscription_count() < wanted:
+        if time.monotonic() > deadline:
+            node.get_logger().warning(f"/parameter_events: {publisher.get_subscription_count()}/{wanted} "
+                                      f"subscribers after {timeout_s:g} s; declaring anyway")
+            return False
+        time.sleep(0.005)
+    return True
+
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
@@ -59,6 +90,7 @@ def descriptor(name: str, default: Any, meta: Mapping[str, Any]) -> ParameterDes
 
 def declare_config(node: Node, specs: Mapping[str, tuple[Any, Mapping[str, Any]]]) -> dict[str, Any]:
     """Declare every ``{name: (default, metadata)}`` parameter; return the flat values it got."""
+    wait_for_parameter_event_subscribers(node)
     flat: dict[str, Any] = {}
     for name, (default, meta) in specs.items():
         value = node.declare_parameter(name, default, descriptor(name, default, meta)).value
@@ -67,6 +99,7 @@ def declare_config(node: Node, specs: Mapping[str, tuple[Any, Mapping[str, Any]]
 
 
 def declare_graph_parameters(node: Node) -> dict[str, Any]:
+    wait_for_parameter_event_subscribers(node)
     out = {}
     for name, (default, text) in GRAPH_PARAMETERS.items():
         desc = ParameterDescriptor(name=name, description=text, read_only=True)
@@ -114,3 +147,51 @@ def wait_all_acked(node: Node, publishers: Mapping[str, Any], timeout_s: float =
             node.get_logger().warning(f"not all subscribers acknowledged {topic}")
             ok = False
     return ok
+
+
+def finish(node: Node, executor, publishers: Mapping[str, Any], message: str, linger_s: float = 0.3) -> None:
+    """End of a run: wait for every acknowledgement, log the final line, and linger briefly.
+
+    The linger lets the recorder take the final /rosout line before this process (and with it the
+    writer's shared-memory segment) goes away; without it the last line was lost in ~1 run in 6.
+    """
+    wait_all_acked(node, publishers)
+    node.get_logger().info(message)
+    end = time.monotonic() + linger_s
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def spin_node(factory, label: str, args: list[str] | None = None) -> int:
+    """The standard ``main()`` of a graph node: build it, run it, map failures to exit codes.
+
+    ``factory()`` builds the node; its ``run(executor)`` sequences the flight and may return an exit
+    code; an optional ``close()`` is always called (the recorder closes its bag there). Exit codes:
+    0 done, 1 error (printed with ``label``), 130 interrupted.
+    """
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    code = 0
+    node = None
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        code = node.run(executor) or 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    except Exception as err:
+        print(f"{label}: error: {err}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

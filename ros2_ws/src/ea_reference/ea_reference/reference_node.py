@@ -11,21 +11,20 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import field_specs, from_params
 from ea_model.node_support import (
     PROTOCOL_QOS,
     declare_config,
     declare_graph_parameters,
-    wait_all_acked,
+    finish,
+    spin_node,
     wait_for_subscribers,
 )
 from ea_model.params import VehicleParams
 from ea_model.reference_state import setpoint_quaternion
 from ea_model.ros_messages import message_to_manifest, reference_to_message, step_of_stamp
 from ea_model.settings import RunSettings
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -91,29 +90,11 @@ class ReferenceNode(Node):
             if time.monotonic() - self.last_progress > timeout:
                 raise RuntimeError(f"ea_reference: timeout after {timeout:g} s waiting for /clock "
                                    f"(published {self.published} references)")
-        wait_all_acked(self, self.pubs)
-        self.get_logger().info(f"done after {self.published} references")
+        finish(self, executor, self.pubs, f"done after {self.published} references")
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    code = 0
-    node = None
-    try:
-        node = ReferenceNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    except Exception as err:
-        print(f"ea_reference: error: {err}", file=sys.stderr, flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(ReferenceNode, "ea_reference", args)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """ea_sim: the lockstep simulation node; it owns /clock and the true vehicle.
 
-At step k (t_k = k dt) it publishes /clock(t_k), /sim/ground_truth, the sensor samples of t_k on
-/imu, /position, /velocity and the manifest /sim/step(t_k) listing them, then waits for /cmd
+At step k (t_k = k dt) it publishes /clock(t_k), /sim/ground_truth, /sim/applied_wrench (the wrench
+the rotors deliver at t_k, the plant's u_act, in base_link), the sensor samples of t_k on /imu,
+/position, /velocity and the manifest /sim/step(t_k) listing them, then waits for /cmd
 stamped t_k and integrates to t_{k+1}. After the last step it publishes a final manifest with the
 done flag. Steps only start once every expected subscriber matched (``expected_subscribers``).
 /odom and /reference are subscribed only to say which node went silent on a timeout.
@@ -13,14 +14,14 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import field_specs
 from ea_model.node_support import (
     PROTOCOL_QOS,
     declare_config,
     declare_graph_parameters,
-    wait_all_acked,
+    finish,
+    spin_node,
     wait_for_subscribers,
 )
 from ea_model.params import VehicleParams
@@ -35,6 +36,7 @@ from ea_model.ros_messages import (
     stamp_of_step,
     state_to_odometry,
     step_of_stamp,
+    wrench_to_message,
 )
 from ea_model.settings import RunSettings
 from ea_model.state import POS
@@ -43,7 +45,6 @@ from ea_reference.reference import make_reference
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
@@ -104,6 +105,7 @@ class SimNode(Node):
         self.pubs = {
             "/clock": self.create_publisher(Clock, "/clock", PROTOCOL_QOS),
             "/sim/ground_truth": self.create_publisher(Odometry, "/sim/ground_truth", PROTOCOL_QOS),
+            "/sim/applied_wrench": self.create_publisher(WrenchStamped, "/sim/applied_wrench", PROTOCOL_QOS),
             "/imu": self.create_publisher(Imu, "/imu", PROTOCOL_QOS),
             "/position": self.create_publisher(PoseWithCovarianceStamped, "/position", PROTOCOL_QOS),
             "/velocity": self.create_publisher(TwistWithCovarianceStamped, "/velocity", PROTOCOL_QOS),
@@ -159,6 +161,7 @@ class SimNode(Node):
         clock.clock = stamp_of_step(k, self.dt)
         self._publish("/clock", clock)
         self._publish("/sim/ground_truth", state_to_odometry(self.plant.x, k, self.dt))
+        self._publish("/sim/applied_wrench", wrench_to_message(self.plant.u_act, k, self.dt))
         samples = sample_sensors(self.suite, k, self.plant.x, self.plant.u_act, self.vehicle)
         messages = samples_to_messages(samples, k, self.dt)
         for topic, msg in (("/imu", messages.imu), ("/position", messages.position),
@@ -206,33 +209,15 @@ class SimNode(Node):
         loop = time.monotonic() - start
         done = Manifest(step=steps, done=True, steps=steps, counts=dict(self.counts), reason=reason)
         self.pubs["/sim/step"].publish(manifest_to_message(done, self.dt))
-        wait_all_acked(self, self.pubs)
         wall = time.monotonic() - start
         sim_s = steps * self.dt
         per_s = wall / sim_s if sim_s else 0.0
-        self.get_logger().info(f"done: {steps} steps, {sim_s:g} s simulated in {wall:.2f} s wall ({per_s:.2f} s wall "
-                               f"per simulated s; stepping {loop:.2f} s, of it {waited:.2f} s waiting for /cmd)")
+        finish(self, executor, self.pubs, f"done: {steps} steps, {sim_s:g} s simulated in {wall:.2f} s wall "
+               f"({per_s:.2f} s wall per simulated s; stepping {loop:.2f} s, of it {waited:.2f} s waiting for /cmd)")
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    code = 0
-    node = None
-    try:
-        node = SimNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    except Exception as err:
-        print(f"ea_sim: error: {err}", file=sys.stderr, flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(SimNode, "ea_sim", args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,104 @@
+#!/usr/bin/env python3
+"""Score recorded runs from their bags alone and print them side by side, paper style.
+
+Each argument is a run dir (containing bag/) or a bag dir. Error columns also get a relative
+improvement against the first run, 100 (first - other) / first [%] (positive = lower error).
+--json prints a JSON list, one ea_bringup.scoring.score_bag object per run (NaN as null).
+
+Example:  ./scripts/score.py runs/baseline runs/ea --skip 2
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _env import ensure_environment
+
+ensure_environment()
+
+# (key, header, scale, format, improvement?)
+COLUMNS = (
+    ("est_pos_rmse_m", "est pos [mm]", 1e3, "{:.1f}", True),
+    ("est_yaw_rmse_deg", "est yaw [°]", 1.0, "{:.3f}", True),
+    ("trk_pos_rmse_m", "trk pos [m]", 1.0, "{:.4f}", True),
+    ("trk_yaw_rmse_deg", "trk yaw [°]", 1.0, "{:.3f}", True),
+    ("perceived_trk_pos_rmse_m", "perc pos [m]", 1.0, "{:.4f}", True),
+    ("saturation_fraction", "sat [%]", 100.0, "{:.1f}", False),
+    ("max_load_factor", "max n [g]", 1.0, "{:.2f}", False),
+    ("mean_speed_mps", "v mean [m/s]", 1.0, "{:.2f}", False),
+    ("max_speed_mps", "v max [m/s]", 1.0, "{:.2f}", False),
+)
+
+
+def parse_args(argv: list[str]):
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path, help="run dirs (with bag/) or bag dirs; the first is the base")
+    parser.add_argument("--json", action="store_true", help="print a JSON list, one object per run")
+    parser.add_argument("--skip", type=float, default=0.0, metavar="S", help="ignore the first S simulated seconds")
+    return parser.parse_args(argv)
+
+
+def improvement(first: float | None, other: float | None) -> float | None:
+    """100 (first - other) / first; None when either is missing or first is 0."""
+    if first is None or other is None or first == 0:
+        return None
+    return 100.0 * (first - other) / first
+
+
+def _cell(value, scale: float, fmt: str) -> str:
+    return "-" if value is None else fmt.format(value * scale)
+
+
+def table(scores: list[dict]) -> str:
+    names = [Path(s["bag"]).parent.name if Path(s["bag"]).name == "bag" else Path(s["bag"]).name for s in scores]
+    label_w = max(12, *(len(n) for n in names)) + 2
+    head = f"{'run':{label_w}s}{'mode':>9s}{'T [s]':>8s}{'dur [s]':>9s}" + "".join(f"{h:>14s}" for _k, h, *_ in COLUMNS)
+    lines = [head, "-" * len(head)]
+    first = scores[0]
+    for i, (name, s) in enumerate(zip(names, scores, strict=True)):
+        period = "-" if s["period_s"] is None else f"{s['period_s']:.2f}"
+        lines.append(f"{name:{label_w}s}{s['mode']:>9s}{period:>8s}{s['duration_s']:>9.2f}"
+                     + "".join(f"{_cell(s[k], scale, fmt):>14s}" for k, _h, scale, fmt, _ in COLUMNS))
+        if i:
+            cells = []
+            for k, _h, _scale, _fmt, rel in COLUMNS:
+                value = improvement(first[k], s[k]) if rel else None
+                cells.append(f"{'' if not rel else ('-' if value is None else f'{value:+.1f} %'):>14s}")
+            lines.append(f"{'  vs ' + names[0]:{label_w}s}{'':>9s}{'':>8s}{'':>9s}" + "".join(cells))
+    for name, s in zip(names, scores, strict=True):
+        if s["mode"] == "mixed":
+            text = ", ".join(f"{g['mode']} {g['from_s']:.3f}-{g['to_s']:.3f} s "
+                             f"(trk pos {_cell(g['trk_pos_rmse_m'], 1, '{:.4f}')} m)" for g in s["segments"])
+            lines.append(f"{name}: segments {text}")
+        if s.get("stopped"):
+            lines.append(f"{name}: STOPPED: {s['stopped']}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    import json
+
+    from ea_bringup.bag import BagError
+    from ea_bringup.scoring import ScoreError, score_bag
+
+    args = parse_args(argv)
+    scores = []
+    for path in args.runs:
+        try:
+            scores.append(score_bag(path, args.skip))
+        except (ScoreError, BagError) as err:
+            print(f"score.py: {err}", file=sys.stderr)
+            return 2
+    if args.json:
+        print(json.dumps(scores, indent=2, allow_nan=False))
+    else:
+        print(table(scores))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
