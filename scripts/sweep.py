@@ -28,7 +28,7 @@ from _env import ROOT, ensure_environment
 ensure_environment()
 
 DEFAULT_SEEDS = 3
-DEFAULT_CYCLES = 1.0
+DEFAULT_CYCLES = 0.5
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

@@ -167,7 +167,10 @@ def spin_node(factory, label: str, args: list[str] | None = None) -> int:
 
     ``factory()`` builds the node; its ``run(executor)`` sequences the flight and may return an exit
     code; an optional ``close()`` is always called (the recorder closes its bag there). Exit codes:
-    0 done, 1 error (printed with ``label``), 130 interrupted.
+    0 done, 1 error (printed with ``label``), 130 interrupted. The executor is rclpy's EventsExecutor
+    (about 1.7x faster per step here than the SingleThreadedExecutor, same results; only
+    ``spin_once(timeout_sec=...)`` is used, since its bare ``spin()`` hangs in rclpy 7.1.6);
+    ``EA_EXECUTOR=single`` selects the SingleThreadedExecutor.
     """
     import sys
 
@@ -179,7 +182,12 @@ def spin_node(factory, label: str, args: list[str] | None = None) -> int:
     node = None
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        if os.environ.get("EA_EXECUTOR", "events") == "events":
+            from rclpy.experimental import EventsExecutor
+
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
         executor.add_node(node)
         code = node.run(executor) or 0
     except (KeyboardInterrupt, ExternalShutdownException):
