@@ -28,6 +28,9 @@ def main() -> int:
     parser.add_argument("--preset", default="paper_text")
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--mode", default="ea", choices=("baseline", "ea"))
+    parser.add_argument("--graph-runs", type=int, default=3, help="graph flights for the real-time factor (0 = skip)")
+    parser.add_argument("--graph-duration", type=float, default=3.0, help="simulated seconds per graph flight")
+    parser.add_argument("--domain-id", type=int, default=95)
     args = parser.parse_args()
 
     import numpy as np
@@ -91,8 +94,63 @@ def main() -> int:
         "numpy": np.__version__,
         "machine": platform.machine(),
     }
+    if args.graph_runs > 0:
+        result["graph"] = graph_figures(args, config)
     print(json.dumps(result, indent=2))
     return 0
+
+
+def graph_figures(args: argparse.Namespace, config) -> dict:
+    """Lockstep graph with the recorder on: real-time factor (median of runs), per-node step latency, bag size.
+
+    Latencies come from the recorder's receive times (wall clock) of the stamped messages:
+    estimator = /odom(t_k) after the last sample of t_k; controller = /cmd(t_k) after the later of
+    /odom(t_k) and /reference(t_k); sim = /sim/step(t_k+1) after /cmd(t_k). The recorder's receive
+    time includes the transport delay to the recorder, the same for every topic.
+    """
+    import shutil
+    import tempfile
+
+    from ea_bringup.graph import run_graph
+    from mcap.reader import make_reader
+
+    factors, stepping, latencies, sizes = [], [], {"sim": [], "estimator": [], "controller": []}, []
+    for run in range(args.graph_runs):
+        out = Path(tempfile.mkdtemp(prefix="ea_bench_"))
+        start = time.perf_counter()
+        bag = run_graph(args.preset, {"controller.mode": args.mode}, args.graph_duration, out, args.domain_id + run)
+        wall = time.perf_counter() - start
+        log = (out / "logs" / "sim.log").read_text()
+        stepping_s = float(log.split(" s wall (")[0].rsplit(" in ", 1)[1]) if " s wall (" in log else wall
+        factors.append(args.graph_duration / wall)
+        stepping.append(args.graph_duration / stepping_s)
+        sizes.append(sum(f.stat().st_size for f in bag.iterdir()) / args.graph_duration * 60.0 / 1e6)
+        received: dict[str, dict[int, int]] = {}
+        with open(next(bag.glob("*.mcap")), "rb") as handle:
+            for _schema, channel, message in make_reader(handle).iter_messages():
+                stamp = int.from_bytes(message.data[4:8], "little") * 10**9 + int.from_bytes(message.data[8:12],
+                                                                                              "little")
+                received.setdefault(channel.topic, {})[stamp] = message.log_time
+        step_ns = round(config.settings.dt * 1e9)
+        for stamp, odom_time in received.get("/odom", {}).items():
+            inputs = [received[t][stamp] for t in ("/imu", "/position", "/velocity") if stamp in received.get(t, {})]
+            if inputs:
+                latencies["estimator"].append((odom_time - max(inputs)) / 1e3)
+            if stamp in received.get("/cmd", {}) and stamp in received.get("/reference", {}):
+                latencies["controller"].append((received["/cmd"][stamp] - max(odom_time,
+                                                received["/reference"][stamp])) / 1e3)
+            if stamp in received.get("/cmd", {}) and stamp + step_ns in received.get("/sim/step", {}):
+                latencies["sim"].append((received["/sim/step"][stamp + step_ns] - received["/cmd"][stamp]) / 1e3)
+        shutil.rmtree(out, ignore_errors=True)
+    return {
+        "flights": args.graph_runs,
+        "simulated_s_each": args.graph_duration,
+        "real_time_factor_median": round(statistics.median(factors), 3),
+        "real_time_factor_stepping_only_median": round(statistics.median(stepping), 3),
+        "mean_step_latency_us": {k: round(statistics.fmean(v), 1) if v else None for k, v in latencies.items()},
+        "bag_mb_per_simulated_minute": round(statistics.median(sizes), 1),
+        "goal_real_time_factor": 1.0,
+    }
 
 
 if __name__ == "__main__":
