@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -51,6 +52,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--backend", choices=("graph", "core"), default="graph",
                         help="graph: the ROS 2 node graph (default); core: the ROS-free loop in one process")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--no-score", action="store_true",
+                        help="graph: do not read the bag back (print bag path and message counts only)")
+    parser.add_argument("--fault", dest="faults", action="append", default=[], metavar="KIND:START-END[:ARG]",
+                        help="sensor fault (repeatable; appended to sim.faults): position_outage, imu_dropout, "
+                             "attitude_dropout, position_outlier:S-E:METRES, noise_scale:S-E:FACTOR, "
+                             "sensor_delay:S-E:SECONDS:SENSOR (see ea_sim/faults.py)")
     parser.add_argument("-p", dest="overrides", action="append", default=[], metavar="NAME:=VALUE",
                         help="parameter override, e.g. -p controller.virtual_input:=lqr")
     return parser.parse_args(argv)
@@ -76,6 +83,10 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, object]:
         overrides["reference.mean_speed_mps"] = args.speed
     if args.seed is not None:
         overrides["seed"] = args.seed
+    if args.faults:
+        earlier = overrides.get("sim.faults", "")
+        earlier = ",".join(earlier) if isinstance(earlier, list | tuple) else str(earlier or "")
+        overrides["sim.faults"] = ",".join(filter(None, [earlier, *args.faults]))
     return overrides
 
 
@@ -105,6 +116,9 @@ def stop_reason(bag_dir: Path) -> str:
 
 
 def main(argv: list[str]) -> int:
+    # Ctrl-C must always stop the flight, even when a parent started us with SIGINT ignored
+    # (background jobs of non-interactive shells): the graph then stops every child by PID.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from ea_bringup.closed_loop import run_closed_loop, summarize
     from ea_bringup.loop_config import flight_config
     from ea_model.config import ConfigError
@@ -157,7 +171,7 @@ def main(argv: list[str]) -> int:
             return 130
         wall = time.monotonic() - start
         counts = topic_message_counts(bag_dir)
-        if "sim" not in nodes:
+        if "sim" not in nodes or args.no_score:
             print(json.dumps({"bag": str(bag_dir), "wall_s": wall, "message_counts": counts}, indent=2))
             return 0
         record = record_from_bag(bag_dir, config)

@@ -50,7 +50,7 @@ class Job:
     def run_args(self, out: Path, domain_id: int) -> list[str]:
         args = [sys.executable, str(ROOT / "scripts" / "run.py"), "--preset", self.preset, "--mode", self.mode,
                 "--seed", str(self.seed), "--duration", f"{self.duration_s:.6g}", "--out", str(out),
-                "--domain-id", str(domain_id), "--json"]
+                "--domain-id", str(domain_id), "--json", "--no-score"]
         if self.reference == "lemniscate":
             args += ["--period", f"{self.value:g}"]
         else:
@@ -92,7 +92,9 @@ def run_job(job: Job, out_root: Path, domain_id: int) -> dict:
     run_dir = out_root / "runs" / job.name
     done = run_dir / "score.json"
     if done.is_file():
-        return json.loads(done.read_text())
+        score = json.loads(done.read_text())
+        if math.isclose(score.get("duration_s", -1.0), job.duration_s, rel_tol=1e-9, abs_tol=1e-6):
+            return score  # complete, and flown for this job's duration
     if run_dir.exists():
         shutil.rmtree(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
