@@ -118,17 +118,18 @@ def execute(jobs: Sequence[Job], out_root: Path, workers: int, domain_base: int,
     lock = threading.Lock()
     pending = list(jobs)
     start = time.monotonic()
-    total_work = sum(j.duration_s for j in jobs) or 1.0
-    done_work = 0.0
+    remaining_work = sum(j.duration_s for j in jobs)
+    flown_work = 0.0
 
     def worker() -> None:
-        nonlocal done_work
+        nonlocal remaining_work, flown_work
         while True:
             with lock:
                 if not pending or errors:
                     return
                 job = pending.pop(0)
             domain = domains.get()
+            started = time.monotonic()
             try:
                 result = run_job(job, out_root, domain)
             except Exception as err:
@@ -139,10 +140,13 @@ def execute(jobs: Sequence[Job], out_root: Path, workers: int, domain_base: int,
                 domains.put(domain)
             with lock:
                 results.append(result)
-                done_work += job.duration_s
+                remaining_work -= job.duration_s
+                if time.monotonic() - started > 1.0:  # flown now, not read back from an earlier run
+                    flown_work += job.duration_s
                 if progress:
                     elapsed = time.monotonic() - start
-                    progress(len(results), len(jobs), elapsed * (total_work - done_work) / done_work, job)
+                    rate = flown_work / elapsed if flown_work else math.inf
+                    progress(len(results), len(jobs), remaining_work / rate, job)
 
     threads = [threading.Thread(target=worker, daemon=True) for _ in range(workers)]
     for thread in threads:

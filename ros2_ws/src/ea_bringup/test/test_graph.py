@@ -98,6 +98,17 @@ def test_graph_paper_code_ea(tmp_path):
     assert {d["mode"] for d in diagnostics.values()} == {"ea"}
 
 
+@pytest.mark.parametrize(("preset", "mode", "domain_id"), [("paper_text", "ea", 124), ("paper_code", "baseline", 125)])
+def test_graph_other_preset_mode_pairs(tmp_path, preset, mode, domain_id):
+    """The remaining preset x mode pairs fly through the real processes and equal the core."""
+    bag, config, _ = _fly(tmp_path, preset, {"controller.mode": mode}, domain_id)
+    steps = round(DURATION / config.settings.dt)
+    counts = topic_message_counts(bag)
+    for topic in PER_STEP:
+        assert counts[topic] == steps, topic
+    _check_against_core(bag, config)
+
+
 def test_killed_child_is_named(tmp_path):
     """SIGKILL the controller mid-flight: run_graph raises naming it, and leaves no process behind."""
     started = {}
