@@ -74,7 +74,7 @@ def run_closed_loop(
 
     plant_rng = stream(seed, "plant.process")
     plant = plant_init(x_nominal, u0, config.plant, stream(seed, "plant.initial"))
-    suite = make_sensor_suite(config.sensors, dt, seed)
+    suite = make_sensor_suite(config.sensors, dt, seed, config.plant.fault_schedule())
     ekf = ekf_init(x_nominal, u0, config.estimator, 0.0)
     controller_config = config.controller
     gain = lqr_gain(controller_config.lqr)
@@ -88,7 +88,8 @@ def run_closed_loop(
         t = k * dt
         while schedule and schedule[0][0] <= t + 1e-12:
             controller_config = dataclasses.replace(controller_config, mode=schedule.pop(0)[1])
-        ekf = ekf_fuse(ekf, sample_sensors(suite, k, plant.x, plant.u_act, params), params, config.estimator)
+        samples = sample_sensors(suite, k, plant.x, plant.u_act, params)
+        ekf = ekf_fuse(ekf, samples, params, config.estimator, now=t)  # late (delayed) samples: stale
         ref = project_to_setpoint(reference.at(t, params), params)  # what the controller node sees
         u_cmd, ctrl, diag = controller_step(
             ctrl, ekf.x, twist_covariance(ekf), ref, controller_config, params, dt, gain

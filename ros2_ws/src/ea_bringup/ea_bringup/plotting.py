@@ -28,6 +28,13 @@ FIGURE_SIZE = (10.0, 7.5)  # inches
 DPI = 100  # → 1000 x 750 pixels
 
 
+def fault_windows(config) -> list[tuple[str, float, float]]:
+    """[(kind, from_s, to_s)] of a FlightConfig's ``sim.faults`` (for LabelledFlight.fault_windows)."""
+    from ea_sim.faults import fault_windows as windows
+
+    return windows(config.plant.faults)
+
+
 @dataclass
 class LabelledFlight:
     """A flight with what the figures need to name and shade it."""

@@ -7,7 +7,9 @@ from the run configuration the recorder stored in the bag (MCAP metadata ``ea_ru
 est = ground truth vs /odom (x̃), trk = ground truth vs /reference (true ε), perceived = /odom vs
 /reference (ε̂, eq:err_perc). The flight is split into contiguous segments of the per-step
 diagnostics ``mode`` (an in-flight switch gives ``mode: mixed`` and one segment per side).
-Non-finite numbers are reported as None (JSON null).
+Fault windows (``sim.faults`` of the stored configuration, ea_sim.faults) are listed under
+``faults`` with the RMSEs inside each window, and ``outside_faults`` holds the RMSEs over the steps
+outside every window. Non-finite numbers are reported as None (JSON null).
 """
 
 from __future__ import annotations
@@ -136,6 +138,28 @@ def segment_scores(record: FlightRecord, skip_s: float = 0.0) -> list[dict[str, 
     return out
 
 
+FAULT_KEYS = ("est_pos_rmse_m", "trk_pos_rmse_m")
+
+
+def fault_scores(record: FlightRecord, config: FlightConfig, skip_s: float = 0.0) -> tuple[list[dict], dict]:
+    """([{kind, from_s, to_s, samples, est_pos_rmse_m, trk_pos_rmse_m}] per fault window, RMSEs outside all)."""
+    from ea_bringup.plotting import fault_windows
+
+    keep = record.time >= skip_s
+    outside = keep.copy()
+    out = []
+    for kind, start, end in fault_windows(config):
+        rows = keep & (record.time >= start - 1e-9) & (record.time < end - 1e-9)
+        outside &= ~((record.time >= start - 1e-9) & (record.time < end - 1e-9))
+        entry: dict[str, Any] = {"kind": kind, "from_s": start, "to_s": end, "samples": int(rows.sum())}
+        scores = summarize(slice_record(record, rows)) if rows.any() else {}
+        entry.update({key: _finite(scores.get(key, float("nan"))) for key in FAULT_KEYS})
+        out.append(entry)
+    scores = summarize(slice_record(record, outside)) if outside.any() else {}
+    rest = {"samples": int(outside.sum()), **{key: _finite(scores.get(key, float("nan"))) for key in FAULT_KEYS}}
+    return out, rest
+
+
 def max_load_factor(record: FlightRecord, config: FlightConfig, skip_s: float = 0.0) -> float | None:
     """max ‖n̄‖ (eq:load_factor) over the steps with a finite delivered wrench u_act; None if none."""
     keep = (record.time >= skip_s) & np.all(np.isfinite(record.u_act), axis=1)
@@ -175,6 +199,7 @@ def score_bag(bag_path: Path | str, skip_s: float = 0.0) -> dict[str, Any]:
     ref = reference_summary(config.reference)
     summary = summarize(record, skip_s)
     segments = segment_scores(record, skip_s)
+    faults, outside_faults = fault_scores(record, config, skip_s)
     modes = {s["mode"] for s in segments}
     out: dict[str, Any] = {
         "bag": str(bag_dir),
@@ -194,6 +219,8 @@ def score_bag(bag_path: Path | str, skip_s: float = 0.0) -> dict[str, Any]:
         "mode_switches": [{"at_s": s["from_s"], "from": p["mode"], "to": s["mode"]}
                           for p, s in pairwise(segments)],
         "parameter_events": parameter_events,
+        "faults": faults,
+        "outside_faults": outside_faults,
         "message_counts": topic_message_counts(bag_dir),
         "stopped": record.stopped_reason or None,
     }

@@ -38,6 +38,7 @@ from ea_model.ros_messages import (
     wrench_to_message,
 )
 from ea_model.settings import RunSettings
+from ea_model.validation import MessageGuard
 from ea_reference.config import ReferenceConfig
 from ea_reference.reference import make_reference
 from geometry_msgs.msg import WrenchStamped
@@ -83,6 +84,7 @@ class ControllerNode(Node):
         self.done_steps: int | None = None
         self.ready = False
         self.last_progress = time.monotonic()
+        self.guard = MessageGuard(self.get_logger())
         self.pubs = {
             "/cmd": self.create_publisher(WrenchStamped, "/cmd", PROTOCOL_QOS),
             "/controller/diagnostics": self.create_publisher(DiagnosticArray, "/controller/diagnostics",
@@ -121,12 +123,16 @@ class ControllerNode(Node):
         return step_of_stamp(msg.header.stamp, self.dt)
 
     def _on_odom(self, msg: Odometry) -> None:
-        self.odom[self._k(msg)] = msg
-        self._advance()
+        k = self.guard.admit("/odom", msg, self.dt, self.k, lambda j: j in self.odom)
+        if k is not None:
+            self.odom[k] = msg
+            self._advance()
 
     def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
-        self.refs[self._k(msg)] = msg
-        self._advance()
+        k = self.guard.admit("/reference", msg, self.dt, self.k, lambda j: j in self.refs)
+        if k is not None:
+            self.refs[k] = msg
+            self._advance()
 
     def _on_manifest(self, msg: DiagnosticArray) -> None:
         manifest = message_to_manifest(msg)
@@ -166,7 +172,7 @@ class ControllerNode(Node):
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() - self.last_progress > timeout:
                 raise RuntimeError(f"ea_controller: timeout after {timeout:g} s waiting for {self.missing()}")
-        finish(self, executor, self.pubs, f"done after {self.k} steps")
+        finish(self, executor, self.pubs, f"done after {self.k} steps; {self.guard.summary()}")
 
 
 def main(args: list[str] | None = None) -> int:

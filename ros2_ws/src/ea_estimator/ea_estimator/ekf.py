@@ -71,6 +71,7 @@ class SensorStats:
 
     accepted: int = 0
     rejected: int = 0
+    stale: int = 0  # samples older than the filter time (delivered late): not fused
     last_nis: float = math.nan  # r^T S^-1 r of the last sample (accepted or not)
 
 
@@ -92,13 +93,14 @@ class EkfState:
     @property
     def counters(self) -> dict[str, dict[str, int]]:
         """Plain ``{sensor: {"accepted": n, "rejected": m}}`` (for records and diagnostics)."""
-        return {name: {"accepted": s.accepted, "rejected": s.rejected} for name, s in self.stats.items()}
+        return {name: {"accepted": s.accepted, "rejected": s.rejected, "stale": s.stale}
+                for name, s in self.stats.items()}
 
     def copy(self) -> EkfState:
         """A deep copy (arrays and counters), e.g. to keep the prior of a step."""
         return EkfState(
             self.x.copy(), self.covariance.copy(), self.u_act.copy(), self.time, self.gate_threshold,
-            {name: SensorStats(s.accepted, s.rejected, s.last_nis) for name, s in self.stats.items()},
+            {name: SensorStats(s.accepted, s.rejected, s.stale, s.last_nis) for name, s in self.stats.items()},
         )
 
 
@@ -312,16 +314,49 @@ def ekf_update_velocity(state: EkfState, body_velocity: np.ndarray, std: float) 
 _ORDER = {ImuSample: 0, AttitudeSample: 2, PositionSample: 3, VelocitySample: 4}
 
 
+STALE_TOLERANCE_S = 1e-9
+
+
+def _sensor_names(sample: Measurement) -> list[str]:
+    if isinstance(sample, ImuSample):
+        return [n for n, v in (("gyro", sample.gyro), ("accel", sample.accel)) if v is not None]
+    return [{AttitudeSample: "attitude", PositionSample: "position", VelocitySample: "velocity"}[type(sample)]]
+
+
+def ekf_count_stale(state: EkfState, samples: Sequence[Measurement]) -> EkfState:
+    """Count late samples (stamped before the filter time) as ``stale``; they are not fused.
+
+    The filter keeps no history to roll back to the sample's stamp, so a delayed measurement is
+    rejected rather than fused at the wrong time (ea_sim.faults sensor_delay).
+    """
+    for sample in samples:
+        for name in _sensor_names(sample):
+            state.stats[name].stale += 1
+    return state
+
+
+def split_stale(samples: Sequence[Measurement], time: float) -> tuple[list[Measurement], list[Measurement]]:
+    """(samples stamped at ``time`` or later, samples stamped before it)."""
+    fresh = [s for s in samples if s.time >= time - STALE_TOLERANCE_S]
+    stale = [s for s in samples if s.time < time - STALE_TOLERANCE_S]
+    return fresh, stale
+
+
 def ekf_fuse(
-    state: EkfState, samples: Sequence[Measurement], params: VehicleParams, config: EstimatorConfig
+    state: EkfState, samples: Sequence[Measurement], params: VehicleParams, config: EstimatorConfig,
+    now: float | None = None,
 ) -> EkfState:
     """Fuse samples stamped at the current filter time, in the fixed order gyro, accel, attitude,
     position, velocity (stable within a kind), skipping the ``None`` parts of an ImuSample.
 
     The gate threshold is refreshed from ``config`` first (so gating can be changed at run
     time). Sample stamps are not checked against ``state.time``: the caller predicts to the
-    sample time before fusing.
+    sample time before fusing. With ``now`` given, samples stamped before ``now`` (delivered late)
+    are counted as stale (:func:`ekf_count_stale`) and not fused.
     """
+    if now is not None:
+        samples, stale = split_stale(samples, now)
+        ekf_count_stale(state, stale)
     state.gate_threshold = gate_threshold(config)
     ordered = sorted(samples, key=lambda s: _ORDER[type(s)]) if len(samples) > 1 else samples
     accels: list[ImuSample] = []

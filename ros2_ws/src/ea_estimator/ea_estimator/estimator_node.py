@@ -32,6 +32,7 @@ from ea_model.ros_messages import (
     velocity_to_sample,
 )
 from ea_model.settings import RunSettings
+from ea_model.validation import MessageGuard
 from ea_reference.config import ReferenceConfig
 from ea_reference.reference import make_reference
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
@@ -40,7 +41,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from ea_estimator.config import EstimatorConfig
-from ea_estimator.ekf import ekf_fuse, ekf_init, ekf_predict, pose_covariance, twist_covariance
+from ea_estimator.ekf import (
+    ekf_count_stale,
+    ekf_fuse,
+    ekf_init,
+    ekf_predict,
+    pose_covariance,
+    twist_covariance,
+)
 
 
 def estimator_parameter_specs() -> dict:
@@ -71,6 +79,7 @@ class EstimatorNode(Node):
         self.done_steps: int | None = None
         self.ready = False
         self.last_progress = time.monotonic()
+        self.guard = MessageGuard(self.get_logger())
         self.pubs = {"/odom": self.create_publisher(Odometry, "/odom", PROTOCOL_QOS)}
         self.create_subscription(DiagnosticArray, "/sim/step", self._on_manifest, PROTOCOL_QOS)
         self.create_subscription(Imu, "/imu", lambda m: self._on_sample("/imu", m), PROTOCOL_QOS)
@@ -92,7 +101,9 @@ class EstimatorNode(Node):
         self._advance()
 
     def _on_sample(self, topic: str, msg) -> None:
-        k = self._k(msg)
+        k = self.guard.admit(topic, msg, self.dt, self.k, lambda j: (j, topic) in self.samples, stale_ok=True)
+        if k is None:
+            return
         t = k * self.dt
         if topic == "/imu":
             samples = imu_to_samples(msg, t)
@@ -100,11 +111,19 @@ class EstimatorNode(Node):
             samples = [position_to_sample(msg, t)]
         else:
             samples = [velocity_to_sample(msg, t)]
+        if k < self.k:  # already fused: a late (delayed) sample is stale, counted, not fused
+            ekf_count_stale(self.ekf, samples)
+            return
         self.samples[(k, topic)] = samples
         self._advance()
 
     def _on_cmd(self, msg: WrenchStamped) -> None:
-        self.cmds[self._k(msg)] = message_to_wrench(msg)
+        # /cmd(t_{k-1}) predicts to t_k: at most the current step - 1 is due; older ones are duplicates
+        k = self.guard.admit("/cmd", msg, self.dt, self.k - 1 if not self.predicted else self.k,
+                             lambda j: j in self.cmds)
+        if k is None:
+            return
+        self.cmds[k] = message_to_wrench(msg)
         self._advance()
 
     def _advance(self) -> None:
@@ -153,7 +172,9 @@ class EstimatorNode(Node):
             if time.monotonic() - self.last_progress > timeout:
                 raise RuntimeError(f"ea_estimator: timeout after {timeout:g} s at step {self.k} waiting for "
                                    f"{self.missing()}")
-        finish(self, executor, self.pubs, f"done after {self.k} steps")
+        counts = " ".join(f"{n}={c['accepted']}/{c['rejected']}/{c['stale']}" for n, c in self.ekf.counters.items())
+        finish(self, executor, self.pubs, f"done after {self.k} steps; gate accepted/rejected/stale: {counts}; "
+               f"{self.guard.summary()}")
 
 
 def main(args: list[str] | None = None) -> int:

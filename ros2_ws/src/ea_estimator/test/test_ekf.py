@@ -335,5 +335,5 @@ def test_init_and_copy():
     ekf_update_position(state, np.array([0.01, 0, 0]), 0.1)
     assert snapshot.stats["position"].accepted == 0
     assert snapshot.x[0] == 0.0 and state.x[0] != 0.0
-    assert state.counters["position"] == {"accepted": 1, "rejected": 0}
-    assert snapshot.counters["position"] == {"accepted": 0, "rejected": 0}
+    assert state.counters["position"] == {"accepted": 1, "rejected": 0, "stale": 0}
+    assert snapshot.counters["position"] == {"accepted": 0, "rejected": 0, "stale": 0}

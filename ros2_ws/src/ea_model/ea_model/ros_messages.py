@@ -166,16 +166,31 @@ class SampleMessages:
     imu: Imu | None = None
     position: PoseWithCovarianceStamped | None = None
     velocity: TwistWithCovarianceStamped | None = None
+    late: list[tuple[str, object]] = field(default_factory=list)  # (topic, msg) delayed samples, own stamps
 
     def topics(self) -> list[str]:
+        """The topics of step k's own samples (what the manifest lists; late samples are not listed)."""
         return [t for t, m in (("/imu", self.imu), ("/position", self.position), ("/velocity", self.velocity))
                 if m is not None]
 
 
 def samples_to_messages(samples: Iterable[Measurement], k: int, dt: float) -> SampleMessages:
-    """The samples of step k → /imu (gyro, accel and AHRS attitude in one message), /position, /velocity."""
+    """The samples of step k → /imu (gyro, accel and AHRS attitude in one message), /position, /velocity.
+
+    A sample stamped before t_k (delivered late by a sensor_delay fault) becomes its own message in
+    ``late``, stamped with its true time.
+    """
     out = SampleMessages()
     stamp = stamp_of_step(k, dt)
+    now = k * dt
+    on_time = []
+    for sample in samples:
+        if sample.time < now - 1e-9:
+            late = samples_to_messages([sample], round(sample.time / dt), dt)
+            out.late.extend((t, getattr(late, t[1:])) for t in late.topics())
+        else:
+            on_time.append(sample)
+    samples = on_time
     imu: ImuSample | None = None
     attitude: AttitudeSample | None = None
     for sample in samples:

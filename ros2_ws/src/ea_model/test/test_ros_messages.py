@@ -69,14 +69,15 @@ def test_odometry_round_trip():
     assert step_of_stamp(msg.header.stamp, DT) == 42
 
 
-def _imu(gyro=True, accel=True):
-    return ImuSample(0.0, RNG.normal(size=3) if gyro else None, 0.03, RNG.normal(size=3) if accel else None, 0.06)
+def _imu(gyro=True, accel=True, time=0.0):
+    return ImuSample(time, RNG.normal(size=3) if gyro else None, 0.03, RNG.normal(size=3) if accel else None, 0.06)
 
 
 def test_sample_round_trip_all_sensors():
     q = quat_from_euler_zyx(np.array([0.3, 0.1, -1.0]))
-    samples = [_imu(), AttitudeSample(0.0, q, 0.001), PositionSample(0.0, RNG.normal(size=3), 1.5),
-               VelocitySample(0.0, RNG.normal(size=3), 0.01)]
+    t = 7 * DT  # samples of step 7 (an earlier stamp would be a late, sensor_delay sample)
+    samples = [_imu(time=t), AttitudeSample(t, q, 0.001), PositionSample(t, RNG.normal(size=3), 1.5),
+               VelocitySample(t, RNG.normal(size=3), 0.01)]
     msgs = samples_to_messages(samples, 7, DT)
     assert msgs.topics() == ["/imu", "/position", "/velocity"]
     imu = _wire(msgs.imu)

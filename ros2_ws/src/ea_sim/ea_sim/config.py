@@ -9,6 +9,8 @@ from typing import Any
 
 from ea_model.config import ConfigError, from_params, spec
 
+from ea_sim.faults import FAULTS_HELP, parse_faults
+
 
 @dataclass(frozen=True)
 class PlantConfig:
@@ -29,6 +31,16 @@ class PlantConfig:
         10.0, "stop the run when the true or perceived position error exceeds this [m]",
         minimum=0.0, exclusive_minimum=True,
     )
+    faults: str = spec("", FAULTS_HELP)
+
+    def __post_init__(self) -> None:
+        parse_faults(self.faults, "sim.faults")  # ConfigError naming the field, value and syntax
+
+    def fault_schedule(self):
+        """The parsed faults (ea_sim.faults.FaultSchedule)."""
+        from ea_sim.faults import FaultSchedule
+
+        return FaultSchedule(parse_faults(self.faults, "sim.faults"))
 
 
 OUTAGES_HELP = "outage windows 'start:end[,start:end...]' in seconds ('' = none); no samples inside"

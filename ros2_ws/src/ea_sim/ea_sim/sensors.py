@@ -2,7 +2,10 @@
 
 Each sensor samples at its own rate (a whole number of steps), draws its noise from its own named
 random stream, and reports the std it used. Noise is drawn only when a sensor is due, so the
-ROS-free loop and the node graph consume identical streams.
+ROS-free loop and the node graph consume identical streams. The fault schedule (``sim.faults``,
+:mod:`ea_sim.faults`) is applied here too — dropouts, outliers, noise scaling and delays — so the
+core loop and the graph see identical samples under faults. A delayed sample keeps its true
+stamp (``time``) and is returned at the step it is delivered.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from ea_model.rotations import quat_exp, quat_multiply, quat_normalize
 from ea_model.state import POS, QUAT, RATE, VEL
 
 from ea_sim.config import SensorsConfig, in_windows, steps_per_sample
+from ea_sim.faults import FaultSchedule
 
 
 @dataclass
@@ -32,10 +36,14 @@ class SensorSuite:
     outages: dict[str, tuple[tuple[float, float], ...]]
     gyro_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
     accel_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    faults: FaultSchedule = field(default_factory=FaultSchedule)
+    pending: dict[int, list[Measurement]] = field(default_factory=dict)  # delivery step -> late samples
 
 
-def make_sensor_suite(config: SensorsConfig, dt: float, seed: int) -> SensorSuite:
-    """Validate rates against dt and open one random stream per noise source."""
+def make_sensor_suite(
+    config: SensorsConfig, dt: float, seed: int, faults: FaultSchedule | None = None
+) -> SensorSuite:
+    """Validate rates (and fault delays) against dt and open one random stream per noise source."""
     periods = {
         "imu": steps_per_sample(config.imu.rate_hz, dt, "sensors.imu.rate_hz"),
         "attitude": steps_per_sample(config.attitude.rate_hz, dt, "sensors.attitude.rate_hz"),
@@ -44,11 +52,27 @@ def make_sensor_suite(config: SensorsConfig, dt: float, seed: int) -> SensorSuit
     }
     names = ("gyro", "accel", "gyro_bias", "accel_bias", "attitude", "position", "velocity")
     rngs = {name: stream(seed, "sensor." + name) for name in names}
-    return SensorSuite(config, dt, periods, rngs, config.outage_windows())
+    rngs["fault.position_outlier"] = stream(seed, "fault.position_outlier")  # only drawn inside outlier windows
+    faults = faults or FaultSchedule()
+    for fault in faults.faults:
+        if fault.kind == "sensor_delay":
+            faults.delay(fault.sensor, fault.start_s, dt)  # ConfigError unless a whole number of steps
+    return SensorSuite(config, dt, periods, rngs, config.outage_windows(), faults=faults)
 
 
 def _due(suite: SensorSuite, name: str, step: int) -> bool:
-    return step % suite.periods[name] == 0 and not in_windows(step * suite.dt, suite.outages[name])
+    time = step * suite.dt
+    return (step % suite.periods[name] == 0 and not in_windows(time, suite.outages[name])
+            and not suite.faults.dropped(name, time))
+
+
+def _deliver(suite: SensorSuite, samples: list[Measurement], sensor: str, step: int, sample: Measurement) -> None:
+    """Append ``sample`` now, or hold it for a sensor_delay fault."""
+    delay = suite.faults.delay(sensor, step * suite.dt, suite.dt) if suite.faults.faults else 0
+    if delay:
+        suite.pending.setdefault(step + delay, []).append(sample)
+    else:
+        samples.append(sample)
 
 
 def sample_sensors(
@@ -58,6 +82,7 @@ def sample_sensors(
     cfg = suite.config
     time = step * suite.dt
     samples: list[Measurement] = []
+    scale = suite.faults.noise_factor(time) if suite.faults.faults else 1.0  # noise_scale: σ reported stays nominal
     imu = cfg.imu
     if _due(suite, "imu", step) and (imu.gyro_enabled or imu.accel_enabled):
         imu_dt = suite.periods["imu"] * suite.dt
@@ -67,7 +92,7 @@ def sample_sensors(
                 suite.gyro_bias = suite.gyro_bias + imu.gyro_bias_walk * math.sqrt(imu_dt) * suite.rngs[
                     "gyro_bias"
                 ].standard_normal(3)
-            gyro = x[RATE] + suite.gyro_bias + imu.gyro_std * suite.rngs["gyro"].standard_normal(3)
+            gyro = x[RATE] + suite.gyro_bias + scale * imu.gyro_std * suite.rngs["gyro"].standard_normal(3)
         if imu.accel_enabled:
             if imu.accel_bias_walk > 0.0:
                 suite.accel_bias = suite.accel_bias + imu.accel_bias_walk * math.sqrt(imu_dt) * suite.rngs[
@@ -76,17 +101,23 @@ def sample_sensors(
             accel = (
                 specific_force(x, u_act, params)
                 + suite.accel_bias
-                + imu.accel_std * suite.rngs["accel"].standard_normal(3)
+                + scale * imu.accel_std * suite.rngs["accel"].standard_normal(3)
             )
-        samples.append(ImuSample(time, gyro, imu.gyro_std, accel, imu.accel_std))
+        _deliver(suite, samples, "imu", step, ImuSample(time, gyro, imu.gyro_std, accel, imu.accel_std))
     if cfg.attitude.enabled and _due(suite, "attitude", step):
-        noise = cfg.attitude.noise_std * suite.rngs["attitude"].standard_normal(3)
+        noise = scale * cfg.attitude.noise_std * suite.rngs["attitude"].standard_normal(3)
         quaternion = quat_normalize(quat_multiply(x[QUAT], quat_exp(noise)))
-        samples.append(AttitudeSample(time, quaternion, cfg.attitude.noise_std))
+        _deliver(suite, samples, "attitude", step, AttitudeSample(time, quaternion, cfg.attitude.noise_std))
     if cfg.position.enabled and _due(suite, "position", step):
-        noise = cfg.position.noise_std * suite.rngs["position"].standard_normal(3)
-        samples.append(PositionSample(time, x[POS] + noise, cfg.position.noise_std))
+        noise = scale * cfg.position.noise_std * suite.rngs["position"].standard_normal(3)
+        spike = suite.faults.outlier_metres(time) if suite.faults.faults else 0.0
+        if spike:
+            direction = suite.rngs["fault.position_outlier"].standard_normal(3)
+            noise = noise + spike * direction / np.linalg.norm(direction)
+        _deliver(suite, samples, "position", step, PositionSample(time, x[POS] + noise, cfg.position.noise_std))
     if cfg.velocity.enabled and _due(suite, "velocity", step):
-        noise = cfg.velocity.noise_std * suite.rngs["velocity"].standard_normal(3)
-        samples.append(VelocitySample(time, x[VEL] + noise, cfg.velocity.noise_std))
+        noise = scale * cfg.velocity.noise_std * suite.rngs["velocity"].standard_normal(3)
+        _deliver(suite, samples, "velocity", step, VelocitySample(time, x[VEL] + noise, cfg.velocity.noise_std))
+    if suite.pending:
+        samples.extend(suite.pending.pop(step, ()))  # late samples, with their true (older) stamps
     return samples

@@ -40,6 +40,7 @@ from ea_model.ros_messages import (
 )
 from ea_model.settings import RunSettings
 from ea_model.state import POS
+from ea_model.validation import MessageGuard
 from ea_reference.config import ReferenceConfig
 from ea_reference.reference import make_reference
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
@@ -100,7 +101,7 @@ class SimNode(Node):
         u0 = [ref0.thrust, 0.0, 0.0, 0.0]
         self.plant_rng = stream(seed, "plant.process")
         self.plant = plant_init(ref0.state13(), u0, self.plant_config, stream(seed, "plant.initial"))
-        self.suite = make_sensor_suite(sensors, self.dt, seed)
+        self.suite = make_sensor_suite(sensors, self.dt, seed, self.plant_config.fault_schedule())
 
         self.pubs = {
             "/clock": self.create_publisher(Clock, "/clock", PROTOCOL_QOS),
@@ -113,6 +114,8 @@ class SimNode(Node):
         }
         self.counts = dict.fromkeys(self.pubs, 0)
         self.cmds: dict[int, object] = {}
+        self.step_now = 0  # the step being flown (stamps of /cmd beyond it are from the future)
+        self.guard = MessageGuard(self.get_logger())
         # step -> estimated / reference position (timeout diagnosis and the divergence check)
         self.seen_odom: dict[int, np.ndarray] = {}
         self.seen_reference: dict[int, np.ndarray] = {}
@@ -124,10 +127,14 @@ class SimNode(Node):
         return step_of_stamp(msg.header.stamp, self.dt)
 
     def _on_odom(self, msg: Odometry) -> None:
-        self.seen_odom[self._k(msg)] = odometry_to_state(msg)[POS]
+        k = self.guard.admit("/odom", msg, self.dt, self.step_now, lambda j: j in self.seen_odom)
+        if k is not None:
+            self.seen_odom[k] = odometry_to_state(msg)[POS]
 
     def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
-        self.seen_reference[self._k(msg)] = message_to_setpoint(msg).position
+        k = self.guard.admit("/reference", msg, self.dt, self.step_now, lambda j: j in self.seen_reference)
+        if k is not None:
+            self.seen_reference[k] = message_to_setpoint(msg).position
 
     def _stop_reason(self, executor, k: int) -> str:
         """The ROS-free loop's stop test at step k (after cmd_k): non-finite or diverged state."""
@@ -150,13 +157,16 @@ class SimNode(Node):
         return ""
 
     def _on_cmd(self, msg: WrenchStamped) -> None:
-        self.cmds[self._k(msg)] = message_to_wrench(msg)
+        k = self.guard.admit("/cmd", msg, self.dt, self.step_now, lambda j: j in self.cmds, future_slack=0)
+        if k is not None:
+            self.cmds[k] = message_to_wrench(msg)
 
     def _publish(self, topic: str, msg) -> None:
         self.pubs[topic].publish(msg)
         self.counts[topic] += 1
 
     def _publish_step(self, k: int) -> None:
+        self.step_now = k
         clock = Clock()
         clock.clock = stamp_of_step(k, self.dt)
         self._publish("/clock", clock)
@@ -168,6 +178,8 @@ class SimNode(Node):
                            ("/velocity", messages.velocity)):
             if msg is not None:
                 self._publish(topic, msg)
+        for topic, msg in messages.late:  # sensor_delay: true (older) stamps, not in the manifest
+            self._publish(topic, msg)
         self._publish("/sim/step", manifest_to_message(Manifest(step=k, topics=messages.topics()), self.dt))
 
     def _wait_cmd(self, executor, k: int) -> object:
@@ -213,7 +225,8 @@ class SimNode(Node):
         sim_s = steps * self.dt
         per_s = wall / sim_s if sim_s else 0.0
         finish(self, executor, self.pubs, f"done: {steps} steps, {sim_s:g} s simulated in {wall:.2f} s wall "
-               f"({per_s:.2f} s wall per simulated s; stepping {loop:.2f} s, of it {waited:.2f} s waiting for /cmd)")
+               f"({per_s:.2f} s wall per simulated s; stepping {loop:.2f} s, of it {waited:.2f} s waiting for /cmd); "
+               f"{self.guard.summary()}")
 
 
 def main(args: list[str] | None = None) -> int:
