@@ -27,6 +27,8 @@ from _env import ensure_environment
 
 ensure_environment()
 
+#: Largest ROS_DOMAIN_ID Fast DDS accepts with the default port base (7400 + 250 id + offsets ≤ 65535).
+MAX_DOMAIN_ID = 232
 NODE_NAMES = ("sim", "estimator", "reference", "controller", "recorder")
 SUMMARY_KEYS = ("est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_yaw_rmse_deg",
                 "perceived_trk_pos_rmse_m", "saturation_fraction")
@@ -98,6 +100,8 @@ def print_summary(summary: dict, stopped: str) -> None:
     print(f"{'quantity':32s} value")
     for key in SUMMARY_KEYS:
         print(f"{key:32s} {summary[key]:.4g}")
+    if summary.get("late_steps") is not None:
+        print(f"{'late_steps (command held)':32s} {summary['late_steps']}")
     if stopped:
         print(f"STOPPED: {stopped}")
 
@@ -113,6 +117,23 @@ def stop_reason(bag_dir: Path) -> str:
     if final is None or not final.status:
         return ""
     return {kv.key: kv.value for kv in final.status[0].values}.get("reason", "")
+
+
+def print_partial_bag(bag_dir: Path) -> None:
+    """After a failed run: what the bag holds (to stderr) and how to score or repair it."""
+    from ea_bringup.bag import BagError, bag_is_complete, topic_message_counts
+
+    try:
+        complete = bag_is_complete(bag_dir)
+        counts = topic_message_counts(bag_dir)
+    except (BagError, OSError):
+        print(f"run.py: no bag was written ({bag_dir})", file=sys.stderr)
+        return
+    state = "closed" if complete else "INCOMPLETE (the recorder did not close it)"
+    print(f"run.py: partial bag {bag_dir} {state}; messages up to the failure: "
+          + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())), file=sys.stderr)
+    hint = f"./scripts/score.py {bag_dir}" if complete else f"./scripts/repair.py {bag_dir}, then score.py"
+    print(f"run.py: next: {hint}", file=sys.stderr)
 
 
 def main(argv: list[str]) -> int:
@@ -154,17 +175,26 @@ def main(argv: list[str]) -> int:
         stopped = record.stopped_reason
     else:
         from ea_bringup.bag import topic_message_counts
-        from ea_bringup.graph import GraphError, default_out_dir, run_graph
+        from ea_bringup.graph import GraphError, OutputDirError, default_out_dir, run_graph
         from ea_bringup.graph_record import record_from_bag
 
         domain_id = args.domain_id if args.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "42"))
+        if not 0 <= domain_id <= MAX_DOMAIN_ID:
+            source = "--domain-id" if args.domain_id is not None else "$ROS_DOMAIN_ID"
+            print(f"run.py: {source} {domain_id} is out of range; allowed [0, {MAX_DOMAIN_ID}] (Fast DDS: the "
+                  f"port 7400 + 250 * id would pass 65535)", file=sys.stderr)
+            return 2
         out = args.out or default_out_dir(config.controller.mode)
         start = time.monotonic()
         try:
             bag_dir = run_graph(args.preset, overrides, duration, out, domain_id, real_time=args.real_time,
                                 nodes=nodes)
+        except OutputDirError as err:  # refused before any node started
+            print(f"run.py: {err}", file=sys.stderr)
+            return 2
         except GraphError as err:
             print(f"run.py: {err}", file=sys.stderr)
+            print_partial_bag(out / "bag")
             return 1
         except KeyboardInterrupt:
             print("run.py: interrupted; every node was stopped", file=sys.stderr)
@@ -178,6 +208,11 @@ def main(argv: list[str]) -> int:
         stopped = stop_reason(bag_dir)
         summary = {**head, **summarize(record), "bag": str(bag_dir), "wall_s": round(wall, 2),
                    "real_time_factor": round(duration / wall, 3), "message_counts": counts}
+        if args.real_time:
+            import re
+
+            late = re.search(r"late steps (\d+) of (\d+)", (Path(out) / "logs" / "sim.log").read_text())
+            summary["late_steps"] = int(late.group(1)) if late else None
         if not args.json:
             print(f"bag {bag_dir}  ({wall:.1f} s wall for {duration:g} s simulated)")
             print(f"{'topic':32s} messages")

@@ -97,6 +97,7 @@ __all__ = [
     "BagExistsError",
     "BagNotWritableError",
     "BagWriter",
+    "bag_is_complete",
     "message_definition",
     "read_bag",
     "read_bag_metadata",
@@ -1054,6 +1055,15 @@ def _is_complete(stream: io.BufferedReader) -> bool:
         return False
     finally:
         stream.seek(0)
+
+
+def bag_is_complete(bag_dir: Path | str) -> bool:
+    """True if every file of the bag has its MCAP summary/footer (its writer closed it)."""
+    for path in _bag_files(bag_dir):
+        with open(path, "rb") as stream:
+            if not _is_complete(stream):
+                return False
+    return True
 
 
 def _decoder_factories() -> list[Any]:

@@ -6,12 +6,14 @@ standard params file (``/**: ros__parameters:``) that every node reads, starts e
 LOCALHOST discovery, and supervises them: the first child that exits non-zero stops the others and
 ``run_graph`` raises :class:`GraphError` naming it and its exit code (with the tail of its log);
 Ctrl-C stops all. Children are always terminated, then killed, by PID: no orphans.
-Output: ``out_dir/params.yaml``, ``out_dir/logs/<node>.log`` and the bag ``out_dir/bag``.
+Output: ``out_dir/params.yaml``, ``out_dir/logs/<node>.log``, ``out_dir/pids.json`` (node → PID) and
+the bag ``out_dir/bag``. The output directory is checked before any node starts (OutputDirError).
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import os
 import signal
 import subprocess
@@ -208,6 +210,38 @@ def _tail(path: Path, lines: int = 15) -> str:
         return ""
 
 
+class OutputDirError(GraphError):
+    """The run's output directory cannot take a new run (not writable, or a bag already there)."""
+
+
+def check_output_dir(out_dir: Path | str) -> Path:
+    """Create ``out_dir`` and make sure a run can be written there, before any node is started.
+
+    Raises :class:`OutputDirError` naming the path and the reason: ``out_dir/bag`` exists and is not
+    empty (a bag is never overwritten), a parent is not a directory, or the directory cannot be
+    created or written (checked by creating and removing a probe file, so it holds for root too).
+    """
+    out_dir = Path(out_dir)
+    bag_dir = out_dir / "bag"
+    if bag_dir.exists() and (not bag_dir.is_dir() or any(bag_dir.iterdir())):
+        raise OutputDirError(f"output {bag_dir}: exists and is not empty (a bag is never overwritten); "
+                             "choose another --out or remove it")
+    existing = out_dir
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise OutputDirError(f"output {out_dir}: {existing} is not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / f".write_probe_{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise OutputDirError(f"output {out_dir}: not writable ({err.strerror or err}"
+                             f"{f': {err.filename}' if err.filename else ''})") from err
+    return out_dir
+
+
 def stop_processes(procs: Mapping[str, subprocess.Popen], grace_s: float = 3.0) -> None:
     """SIGINT, then SIGTERM, then SIGKILL, each by PID, until every child is gone (and reaped)."""
     for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, grace_s), (signal.SIGKILL, 5.0)):
@@ -255,8 +289,7 @@ def run_graph(
     if duration_s is not None:
         items["sim.duration_s"] = float(duration_s)
     config: FlightConfig = flight_config(preset, items)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = check_output_dir(out_dir)
     (out_dir / "logs").mkdir(exist_ok=True)
     bag_dir = out_dir / "bag"
     params_file = write_params_file(out_dir / "params.yaml", config.params)
@@ -271,6 +304,10 @@ def run_graph(
                      f"wait_topics:={_ros_list(recorder_wait or recorder_wait_topics(nodes))}"],
         "sim": [f"real_time:={'true' if real_time else 'false'}"],
     }
+    if real_time:  # the sim may run ahead of the graph: later stamps are not "from the future"
+        slack = round(config.plant.duration_s / config.settings.dt) + 1
+        for node in ("estimator", "controller"):
+            extra.setdefault(node, []).append(f"future_slack_steps:={slack}")
     for node, items_ in (node_parameters or {}).items():
         extra.setdefault(node, []).extend(items_)
     if timeout_s is None:
@@ -285,6 +322,8 @@ def run_graph(
                 procs[node] = subprocess.Popen(
                     node_command(node, params_file, expected[node], extra.get(node, ())), env=env,
                     stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        # the children's PIDs, so that a supervisor (or a test) can check that none is left
+        (out_dir / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}) + "\n")
         if on_started is not None:
             on_started(procs)
         deadline = time.monotonic() + timeout_s

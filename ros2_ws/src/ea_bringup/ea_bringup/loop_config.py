@@ -18,7 +18,7 @@ from ea_model.config import ConfigError, from_params, load_params_file
 from ea_model.params import VehicleParams
 from ea_model.settings import RunSettings
 from ea_reference.config import ReferenceConfig
-from ea_sim.config import PlantConfig, SensorsConfig, sensors_config_from_params
+from ea_sim.config import PlantConfig, SensorsConfig, sensors_config_from_params, steps_per_sample
 
 CONFIG_DIR = Path(__file__).resolve().parents[4] / "config"
 
@@ -75,15 +75,24 @@ def flight_config(preset: str = "paper_text", overrides: Mapping[str, Any] | Seq
     items = overrides.items() if isinstance(overrides, Mapping) else (parse_override(o) for o in overrides)
     for name, value in items:
         if name not in known:
-            raise ConfigError(f"override: unknown parameter '{name}' (known: see {preset_path('paper_text')})")
+            raise ConfigError(f"override: unknown parameter '{name}' (value {value!r}; known names: see "
+                              f"{preset_path('paper_text')})")
         flat[name] = value
         source = f"{path} (with overrides)"
+    settings = from_params(RunSettings, flat, "", source)
+    sensors = sensors_config_from_params(flat, source)
+    for kind in ("imu", "attitude", "position", "velocity"):
+        # every sensor rate must divide the step rate 1/dt (checked here, before any node or loop starts)
+        try:
+            steps_per_sample(getattr(sensors, kind).rate_hz, settings.dt, f"sensors.{kind}.rate_hz")
+        except ConfigError as err:
+            raise ConfigError(f"{source}: {err}") from None
     return FlightConfig(
         preset=path.stem,
-        settings=from_params(RunSettings, flat, "", source),
+        settings=settings,
         vehicle=from_params(VehicleParams, flat, "vehicle.", source),
         plant=from_params(PlantConfig, flat, "sim.", source),
-        sensors=sensors_config_from_params(flat, source),
+        sensors=sensors,
         estimator=from_params(EstimatorConfig, flat, "estimator.", source),
         reference=from_params(ReferenceConfig, flat, "reference.", source),
         controller=controller_config_from_params(flat),

@@ -120,8 +120,12 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         """Close the bag (idempotent): also on errors and Ctrl-C, so what was recorded stays readable."""
-        if getattr(self, "writer", None) is not None:
-            self.writer.close()
+        writer = getattr(self, "writer", None)
+        if writer is not None and not writer.closed:
+            writer.close()
+            # stopped before the drain finished (SIGINT/SIGTERM from the supervisor, or an error)
+            print(f"ea_recorder: stopped early; bag closed with {writer.message_count} messages",
+                  file=sys.stderr, flush=True)
 
     def run(self, executor) -> int:
         while self.done is None:

@@ -27,7 +27,7 @@ from ea_model.config import ConfigError, load_params_file
 from ea_model.dynamics import load_factor
 from ea_reference.reference import reference_summary
 
-from ea_bringup.bag import RUN_CONFIG_METADATA_NAME, read_bag, read_bag_metadata, topic_message_counts
+from ea_bringup.bag import RUN_CONFIG_METADATA_NAME, bag_is_complete, read_bag, read_bag_metadata, topic_message_counts
 from ea_bringup.closed_loop import FlightRecord, summarize
 from ea_bringup.graph_record import record_from_bag
 from ea_bringup.loop_config import CONFIG_DIR, FlightConfig, flight_config
@@ -191,6 +191,9 @@ def _events(bag_dir: Path) -> tuple[str, list[dict[str, Any]]]:
 def score_bag(bag_path: Path | str, skip_s: float = 0.0) -> dict[str, Any]:
     """The score dict of one run (see the module doc); raises ScoreError for a path that is not a bag."""
     bag_dir = resolve_bag_dir(bag_path)
+    if not bag_is_complete(bag_dir):
+        raise ScoreError(f"{bag_dir}: the bag is incomplete (its recorder did not close it: no MCAP summary); "
+                         f"make it whole first with: ./scripts/repair.py {bag_path}")
     config, overrides = config_from_bag(bag_dir)
     record = record_from_bag(bag_dir, config)
     if len(record.time) == 0:

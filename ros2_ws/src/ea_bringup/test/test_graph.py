@@ -152,3 +152,15 @@ def test_divergence_stops_like_the_core(tmp_path):
     final = [m for topic, _t, _l, m in read_bag(bag) if topic == "/sim/step"][-1]
     values = {kv.key: kv.value for kv in final.status[0].values}
     assert values["done"] == "true" and values["reason"] == core.stopped_reason
+
+
+def test_real_time_holds_late_commands_and_counts_them(tmp_path):
+    """--real-time paces the sim to the wall clock; a command that misses its step is held (ZOH)."""
+    bag = run_graph("paper_text", {}, DURATION, tmp_path / "run", 126, real_time=True)
+    log = (tmp_path / "run" / "logs" / "sim.log").read_text()
+    late = int(log.split("late steps ")[1].split(" of ")[0])
+    steps = round(DURATION / 0.001)
+    assert 0 <= late <= steps
+    counts = topic_message_counts(bag)
+    for topic in PER_STEP:  # nothing recorded is lost, even when the graph cannot keep up
+        assert counts[topic] == steps, topic

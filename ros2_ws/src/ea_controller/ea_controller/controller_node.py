@@ -85,6 +85,7 @@ class ControllerNode(Node):
         self.ready = False
         self.last_progress = time.monotonic()
         self.guard = MessageGuard(self.get_logger())
+        self.guard.future_slack = self.graph["future_slack_steps"]
         self.pubs = {
             "/cmd": self.create_publisher(WrenchStamped, "/cmd", PROTOCOL_QOS),
             "/controller/diagnostics": self.create_publisher(DiagnosticArray, "/controller/diagnostics",

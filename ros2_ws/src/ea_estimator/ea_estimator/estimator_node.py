@@ -80,6 +80,7 @@ class EstimatorNode(Node):
         self.ready = False
         self.last_progress = time.monotonic()
         self.guard = MessageGuard(self.get_logger())
+        self.guard.future_slack = self.graph["future_slack_steps"]
         self.pubs = {"/odom": self.create_publisher(Odometry, "/odom", PROTOCOL_QOS)}
         self.create_subscription(DiagnosticArray, "/sim/step", self._on_manifest, PROTOCOL_QOS)
         self.create_subscription(Imu, "/imu", lambda m: self._on_sample("/imu", m), PROTOCOL_QOS)

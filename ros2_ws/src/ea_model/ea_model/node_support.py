@@ -28,6 +28,10 @@ GRAPH_PARAMETERS = {
     ),
     "startup_timeout_s": (30.0, "give up when the expected subscribers have not matched by then [s]"),
     "step_timeout_s": (10.0, "give up when a step's inputs have not arrived by then [s]"),
+    "future_slack_steps": (
+        1, "accept stamps up to this many steps ahead of this node's own step (lockstep: 1; real time, where "
+           "the sim may run ahead of a slow graph: the whole flight)"
+    ),
 }
 
 #: Environment variable (set by ea_bringup.graph for every child): how many /parameter_events

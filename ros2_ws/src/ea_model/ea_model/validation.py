@@ -150,6 +150,7 @@ class MessageGuard:
         self.accepted: Counter[str] = Counter()
         self.dropped: Counter[tuple[str, str]] = Counter()  # (topic, field) -> n
         self.duplicates: Counter[str] = Counter()
+        self.future_slack = 1  # default for admit(); the graph parameter future_slack_steps sets it
 
     def drop(self, topic: str, reason: str) -> None:
         field = reason.split(" ", 1)[0]
@@ -171,7 +172,7 @@ class MessageGuard:
         return "messages: " + "; ".join(parts)
 
     def admit(self, topic: str, msg, dt: float, current: int, buffered: Callable[[int], bool],
-              future_slack: int = 1, stale_ok: bool = False) -> int | None:
+              future_slack: int | None = None, stale_ok: bool = False) -> int | None:
         """The step of a usable message, else None (dropped and counted, or a duplicate ignored).
 
         ``stale_ok``: an older stamp is returned (the caller counts it as a late sample) instead of
@@ -188,7 +189,8 @@ class MessageGuard:
         if reason:
             self.drop(topic, reason)
             return None
-        order = check_step(k, current, buffered(k), future_slack)
+        slack = self.future_slack if future_slack is None else future_slack
+        order = check_step(k, current, buffered(k), slack)
         if order == "duplicate" and not (stale_ok and k < current):
             self.duplicates[topic] += 1
             return None

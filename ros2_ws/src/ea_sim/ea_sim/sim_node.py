@@ -114,6 +114,8 @@ class SimNode(Node):
         }
         self.counts = dict.fromkeys(self.pubs, 0)
         self.cmds: dict[int, object] = {}
+        self.held_cmd = np.array(u0, dtype=float)  # real time: the command held when /cmd(t_k) is late
+        self.late_steps = 0
         self.step_now = 0  # the step being flown (stamps of /cmd beyond it are from the future)
         self.guard = MessageGuard(self.get_logger())
         # step -> estimated / reference position (timeout diagnosis and the divergence check)
@@ -196,6 +198,44 @@ class SimNode(Node):
             executor.spin_once(timeout_sec=0.05)
         return self.cmds.pop(k)
 
+    def _command_real_time(self, executor, k: int, start: float) -> tuple[object, bool]:
+        """Real time: wait for /cmd(t_k) until step k+1 is due on the wall clock; when it is late, hold
+        the newest command received so far (zero-order hold). Returns (command, late)."""
+        deadline = start + (k + 1) * self.dt
+        while k not in self.cmds and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=max(0.0, deadline - time.monotonic()))
+        received = [j for j in self.cmds if j <= k]
+        if received:
+            newest = max(received)
+            self.held_cmd = self.cmds[newest]
+            for j in received:
+                del self.cmds[j]
+        return self.held_cmd, k not in received
+
+    def _stop_reason_real_time(self, k: int) -> str:
+        """The divergence test on the newest estimate and reference received (never waits)."""
+        latest = {}
+        for name, seen in (("odom", self.seen_odom), ("reference", self.seen_reference)):
+            stamps = [j for j in seen if j <= k]
+            if stamps:
+                latest[name] = seen[max(stamps)]
+                for j in stamps[:-1] if len(stamps) > 1 else ():
+                    seen.pop(j, None)
+        x = self.plant.x
+        t = k * self.dt
+        if not np.all(np.isfinite(x)):
+            return f"non-finite state at t = {t:.3f} s"
+        if "reference" not in latest:
+            return ""
+        true_error = np.linalg.norm(x[POS] - latest["reference"])
+        perceived_error = np.linalg.norm(latest["odom"] - latest["reference"]) if "odom" in latest else 0.0
+        bound = self.plant_config.divergence_bound_m
+        if max(true_error, perceived_error) > bound:
+            return (f"diverged at t = {t:.3f} s: true position error {true_error:.2f} m, perceived "
+                    f"{perceived_error:.2f} m against the newest reference (bound sim.divergence_bound_m = "
+                    f"{bound} m; real time: commands late on {self.late_steps} of {k + 1} steps)")
+        return ""
+
     def run(self, executor) -> None:
         wait_for_subscribers(self, executor, self.pubs, self.graph["expected_subscribers"],
                              self.graph["startup_timeout_s"])
@@ -210,9 +250,13 @@ class SimNode(Node):
                     time.sleep(lag)
             self._publish_step(k)
             t0 = time.monotonic()
-            u_cmd = self._wait_cmd(executor, k)
+            if self.real_time:
+                u_cmd, late = self._command_real_time(executor, k, start)
+                self.late_steps += late
+            else:
+                u_cmd = self._wait_cmd(executor, k)
             waited += time.monotonic() - t0
-            reason = self._stop_reason(executor, k)
+            reason = self._stop_reason_real_time(k) if self.real_time else self._stop_reason(executor, k)
             if reason:
                 steps = k + 1
                 self.get_logger().warning(f"stopping: {reason}")
@@ -226,7 +270,8 @@ class SimNode(Node):
         per_s = wall / sim_s if sim_s else 0.0
         finish(self, executor, self.pubs, f"done: {steps} steps, {sim_s:g} s simulated in {wall:.2f} s wall "
                f"({per_s:.2f} s wall per simulated s; stepping {loop:.2f} s, of it {waited:.2f} s waiting for /cmd); "
-               f"{self.guard.summary()}")
+               + (f"real time: late steps {self.late_steps} of {steps} (command held); " if self.real_time else "")
+               + f"{self.guard.summary()}")
 
 
 def main(args: list[str] | None = None) -> int:
