@@ -26,3 +26,25 @@ def test_plots_of_two_flights_have_expected_size_and_content(tmp_path: Path) -> 
         assert image.shape[:2] == (round(FIGURE_SIZE[1] * DPI), round(FIGURE_SIZE[0] * DPI))
         # not blank: many distinct colours are drawn
         assert len(np.unique(image.reshape(-1, image.shape[2]), axis=0)) > 50
+
+
+def test_plot_cli_on_a_recorded_flight(tmp_path: Path) -> None:
+    """scripts/plot.py on a real graph bag writes the four PNGs; a non-bag path exits 2."""
+    import os
+    import subprocess
+    import sys
+
+    from ea_bringup.graph import run_graph
+
+    root = Path(__file__).resolve().parents[4]
+    run_graph("paper_text", {"sim.faults": "position_outage:0.1-0.2"}, 0.3, tmp_path / "run", 202)
+    env = dict(os.environ, EA_BOOTSTRAPPED="1")
+    done = subprocess.run([sys.executable, str(root / "scripts" / "plot.py"), str(tmp_path / "run"), "--out",
+                           str(tmp_path / "png")], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    for name in ("trajectory", "errors", "inputs", "diagnostics"):
+        image = mpimg.imread(tmp_path / "png" / f"{name}.png")
+        assert image.shape[:2] == (round(FIGURE_SIZE[1] * DPI), round(FIGURE_SIZE[0] * DPI))
+    bad = subprocess.run([sys.executable, str(root / "scripts" / "plot.py"), str(tmp_path)], capture_output=True,
+                         text=True, env=env, timeout=60)
+    assert bad.returncode == 2 and "not a bag" in bad.stderr
