@@ -9,7 +9,7 @@ kept, incomplete ones are flown again.
 
 Default sweep (sized to finish within an hour on a 2-core machine; see docs/results.md for the
 statistical power this buys): periods 46.3, 30, 20, 15, 10 s; both modes; presets paper_text and
-paper_code; DEFAULT_SEEDS seeds; DEFAULT_CYCLES cycle(s) per flight (--full: 10, as the paper);
+paper_code; 5 seeds; a quarter cycle per flight (--full: 10 cycles, as the paper);
 awareness maneuver at 2, 5, 8 m/s.
 """
 
@@ -27,8 +27,11 @@ from _env import ROOT, ensure_environment
 
 ensure_environment()
 
-DEFAULT_SEEDS = 3
-DEFAULT_CYCLES = 0.5
+# Sized from measured throughput on this 2-core machine (two graphs at once: ~4.2 s wall per simulated
+# second in total, plus ~12 s of start-up and scoring per flight): 5 seeds x a quarter cycle of each
+# period, both presets and modes, plus the awareness flights ≈ 690 s simulated ≈ 55 min.
+DEFAULT_SEEDS = 5
+DEFAULT_CYCLES = 0.25
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
