@@ -59,6 +59,7 @@ def floats(text: str) -> list[float]:
 
 
 def main(argv: list[str]) -> int:
+    import numpy as np
     from ea_bringup import sweep
     from ea_bringup.graph_record import record_from_bag
     from ea_bringup.loop_config import flight_config
@@ -105,6 +106,10 @@ def main(argv: list[str]) -> int:
                 run_dir / "bag", flight_config(str(run_dir / "params.yaml")))
     if awareness:
         figures["awareness"] = awareness_figures(awareness, figure_dir)
+        figures["awareness_rows"] = [
+            {**row, "det_drop": float(1.0 - np.nanmin(awareness[(row["preset"], row["value"], row["mode"])]
+                                                  .det_correlation))}
+            for row in rows if row["reference"] == "lateral_step"]
     command = "./scripts/sweep.py" + ("" if not argv else " " + shlex.join(argv))
     settings = {
         "periods [s]": args.periods, "presets": args.presets, "modes": args.modes, "seeds": args.seeds,

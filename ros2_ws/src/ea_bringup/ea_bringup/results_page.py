@@ -195,6 +195,12 @@ def write_page(command: str, out: Path, aggregates: Sequence[dict], nees: Sequen
                   "Hover, lateral velocity step v_ref,y ∈ {2, 5, 8} m/s for 2 s from t = 2 s (edges smoothed "
                   "over `reference.step_rise_s`), then hover.", ""]
         lines += [f"![awareness]({p.relative_to(out.parent)})" for p in figures["awareness"]]
+        lines += ["", "| preset | v_y [m/s] | mode | flown [s] | max det Σ̄ drop (1 − min det Σ̄) | outcome |",
+                  "|---|---|---|---|---|---|"]
+        for row in sorted(figures.get("awareness_rows", []), key=lambda r: (r["preset"], r["value"], r["mode"])):
+            outcome = row.get("stopped") or "completed"
+            lines.append(f"| {row['preset']} | {row['value']:g} | {row['mode']} | {row['duration_s']:.2f} | "
+                         f"{row.get('det_drop', float('nan')):.3f} | {outcome} |")
         lines.append("")
     out.write_text("\n".join(lines) + "\n")
     return out
