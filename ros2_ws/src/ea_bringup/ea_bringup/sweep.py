@@ -93,7 +93,8 @@ def run_job(job: Job, out_root: Path, domain_id: int) -> dict:
     done = run_dir / "score.json"
     if done.is_file():
         score = json.loads(done.read_text())
-        if math.isclose(score.get("duration_s", -1.0), job.duration_s, rel_tol=1e-9, abs_tol=1e-6):
+        planned = score.get("planned_duration_s", score.get("duration_s", -1.0))
+        if math.isclose(planned, job.duration_s, rel_tol=1e-9, abs_tol=1e-6):
             return score  # complete, and flown for this job's duration
     if run_dir.exists():
         shutil.rmtree(run_dir)
@@ -102,7 +103,8 @@ def run_job(job: Job, out_root: Path, domain_id: int) -> dict:
     completed = subprocess.run(job.run_args(run_dir, domain_id), capture_output=True, text=True, env=env)
     if completed.returncode not in (0, 1) or not (run_dir / "bag" / "metadata.yaml").is_file():
         raise RuntimeError(f"{job.name}: run.py exited {completed.returncode}:\n{completed.stderr[-2000:]}")
-    score = {**asdict(job), "name": job.name, **score_run(run_dir), "run_exit_code": completed.returncode}
+    score = {**asdict(job), "name": job.name, **score_run(run_dir), "run_exit_code": completed.returncode,
+             "planned_duration_s": job.duration_s}  # a run that stopped early (diverged) is complete too
     done.write_text(json.dumps(score, indent=2, default=float))
     return score
 
