@@ -19,6 +19,7 @@ import numpy as np
 
 from ea_bringup.plotting import MODE_COLOURS
 from ea_bringup.provenance import stamp
+from ea_bringup.statistics import minimum_detectable_effect
 from ea_bringup.sweep import METRICS
 
 PAPER_TABLE = Path(__file__).resolve().parents[2] / "ea_model" / "ea_model" / "data" / "table_tracking_rmse.csv"
@@ -150,11 +151,21 @@ def write_page(command: str, out: Path, aggregates: Sequence[dict], nees: Sequen
               "from its bag. est = truth vs /odom, trk = truth vs /reference. EA and baseline flights with the "
               "same seed share every random stream, so improvements are seed-paired "
               "(100 (baseline − EA) / baseline, positive = EA better) with Student-t 95 % intervals.", ""]
+    pairs = sorted({int(a["paired_n"]) for a in aggregates if a.get("paired_n")})
+    if pairs:
+        n = pairs[0]
+        lines += [f"Statistical power: with {n} paired seeds a two-sided paired t-test at α = 0.05 detects, with "
+                  f"80 % power, a true mean improvement of {minimum_detectable_effect(n):.2f} standard deviations "
+                  "of the per-seed improvements (Cohen's d; 10 seeds: "
+                  f"{minimum_detectable_effect(10):.2f}, 30 seeds: {minimum_detectable_effect(30):.2f}). The "
+                  "column 'detectable' converts this to percent with the spread observed in each row: a smaller "
+                  "true effect would usually be missed, so 'no significant difference' there means 'smaller "
+                  "than that, or absent', not 'absent'.", ""]
     for preset in sorted({a["preset"] for a in aggregates}):
         lines += [f"## Table t:err_1, preset `{preset}`", "",
                   "| T [s] | mean / max speed flown [m/s] | column | baseline (mean ± std) | EA (mean ± std) | "
-                  "improvement [95 % CI] | paper baseline | paper EA | paper label [m/s] |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "improvement [95 % CI] | detectable (80 % power) | paper baseline | paper EA | paper label [m/s] |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for entry in (a for a in aggregates if a["preset"] == preset):
             for metric in METRICS:
                 title, scale = COLUMN_TITLES[metric]
@@ -163,16 +174,18 @@ def write_page(command: str, out: Path, aggregates: Sequence[dict], nees: Sequen
                 improvement = entry.get(f"improvement_{metric}_pct", math.nan)
                 ci = (f"{improvement:+.1f} % [{entry[f'improvement_{metric}_low']:+.1f}, "
                       f"{entry[f'improvement_{metric}_high']:+.1f}]") if math.isfinite(improvement) else "—"
+                detectable = entry.get(f"detectable_{metric}_pct", math.nan)
+                power = f"±{detectable:.2g} %" if math.isfinite(detectable) else "—"
                 lines.append(
                     f"| {entry['period_s']:g} | {entry['mean_speed_mps']:.2f} / {entry['max_speed_mps']:.2f} | "
                     f"{title} | "
-                    f"{_pm(entry, 'baseline', metric, scale)} | {_pm(entry, 'ea', metric, scale)} | {ci} | "
+                    f"{_pm(entry, 'baseline', metric, scale)} | {_pm(entry, 'ea', metric, scale)} | {ci} | {power} | "
                     f"{_fmt(pb.get(PAPER_COLUMNS[metric]))} | {_fmt(pe.get(PAPER_COLUMNS[metric]))} | "
                     f"{_fmt(pb.get('velocity_mps'))} |")
             lines.append(
                 f"| {entry['period_s']:g} | | saturated steps | "
                 f"{_fmt(entry.get('baseline_saturation_fraction_mean', math.nan), 100)} % | "
-                f"{_fmt(entry.get('ea_saturation_fraction_mean', math.nan), 100)} % | | | | |")
+                f"{_fmt(entry.get('ea_saturation_fraction_mean', math.nan), 100)} % | | | | | |")
         lines.append("")
     lines += ["Paper numbers: Table t:err_1 (`ea_model/data/table_tracking_rmse.csv`). The paper's velocity labels "
               "do not follow from its geometry and periods (see README); the speeds above are those flown.", "",

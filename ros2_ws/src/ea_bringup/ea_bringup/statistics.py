@@ -56,3 +56,37 @@ def relative_improvement_interval(
     """
     b, e = np.asarray(baseline, dtype=float), np.asarray(ea, dtype=float)
     return mean_interval(100.0 * (b - e) / b, confidence)
+
+
+def paired_t_power(effect_size: float, n: int, alpha: float = 0.05) -> float:
+    """Power of the two-sided paired (one-sample) t-test for a standardized effect d = mean/std of differences.
+
+    The test statistic under the alternative follows a noncentral t with n − 1 degrees of freedom and
+    noncentrality d √n (Cohen 1988, ch. 2).
+    """
+    if n < 2:
+        return math.nan
+    dof = n - 1
+    critical = stats.t.ppf(1.0 - alpha / 2.0, dof)
+    noncentrality = effect_size * math.sqrt(n)
+
+    # T = (Z + δ) / sqrt(V/ν), V ~ χ²_ν: integrate the normal tails over V (scipy's nct is unstable at ν = 1).
+    def rejection_given_chi2(chi2: float) -> float:
+        threshold = critical * math.sqrt(chi2 / dof)
+        return (stats.norm.sf(threshold - noncentrality) + stats.norm.cdf(-threshold - noncentrality)) * \
+            stats.chi2.pdf(chi2, dof)
+
+    from scipy.integrate import quad
+
+    value, _ = quad(rejection_given_chi2, 0.0, math.inf, limit=200, epsabs=1e-13)
+    return float(min(max(value, 0.0), 1.0))
+
+
+def minimum_detectable_effect(n: int, power: float = 0.8, alpha: float = 0.05) -> float:
+    """Smallest standardized paired effect d (in standard deviations of the differences) that n pairs
+    detect with the given power: what a sweep with n seeds can and cannot resolve."""
+    if n < 2:
+        return math.inf
+    from scipy.optimize import brentq
+
+    return float(brentq(lambda d: paired_t_power(d, n, alpha) - power, 1e-6, 100.0, xtol=1e-12))

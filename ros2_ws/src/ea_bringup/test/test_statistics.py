@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import pytest
-from ea_bringup.statistics import mean_interval, paired_difference_interval, relative_improvement_interval
+from ea_bringup.statistics import (
+    mean_interval,
+    minimum_detectable_effect,
+    paired_difference_interval,
+    paired_t_power,
+    relative_improvement_interval,
+)
 
 # Cushny & Peebles' hypnotic data ("Student" 1908; R's `sleep`): extra hours of sleep for 10 patients
 # under two drugs. The paired t interval of drug 2 − drug 1 is the textbook (0.700, 2.460), t = 4.06.
@@ -31,3 +37,18 @@ def test_relative_improvement_sign_and_size() -> None:
     assert interval.low == pytest.approx(50.0) and interval.high == pytest.approx(50.0)
     with pytest.raises(ValueError, match="differ in size"):
         paired_difference_interval([1.0], [1.0, 2.0])
+
+
+def test_paired_power_matches_cohens_sample_size_table() -> None:
+    # Cohen (1988), Table 2.4.1: a medium effect d = 0.5, two-sided alpha = 0.05, needs n = 34 pairs for
+    # 80 % power (n = 33 falls just short); a large effect d = 0.8 needs n = 15.
+    assert paired_t_power(0.5, 34) >= 0.80 > paired_t_power(0.5, 33)
+    assert paired_t_power(0.8, 15) >= 0.80 > paired_t_power(0.8, 14)
+    assert paired_t_power(0.0, 10) == pytest.approx(0.05, abs=1e-12)  # no effect: the size of the test
+
+
+def test_minimum_detectable_effect_inverts_the_power() -> None:
+    for n in (3, 5, 10, 40):
+        d = minimum_detectable_effect(n)
+        assert paired_t_power(d, n) == pytest.approx(0.8, abs=1e-9)
+    assert minimum_detectable_effect(5) > minimum_detectable_effect(10)  # more seeds resolve smaller effects
