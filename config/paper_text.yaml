@@ -97,3 +97,4 @@
         velocity_gain: [3.0, 3.0, 3.0]       # 1/s   (zeta 0.87)
         attitude_gain: [200.0, 200.0, 25.0]  # 1/s^2 (roll/pitch omega_n 14.1 rad/s, 8x position)
         rate_gain: [25.0, 25.0, 10.0]        # 1/s   (roll/pitch zeta 0.88; yaw omega_n 5, zeta 1)
+        max_thrust_fraction: 0.9             # |f_des| cap (altitude first), rest is torque headroom

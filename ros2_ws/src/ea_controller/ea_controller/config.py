@@ -61,6 +61,10 @@ class FlatnessConfig:
     decoupled from translation and has little authority (about 2.8 rad/s^2 at hover through the
     rotor drag torques), so it is kept slow enough not to saturate the rotors: K_R = 25, K_omega = 10
     (omega_n = 5 rad/s, zeta = 1).
+
+    An infeasible reference (e.g. a velocity step faster than the thrust can follow) would otherwise
+    demand a thrust vector beyond the rotors and leave no torque to steer it: ``max_thrust_fraction``
+    caps |f_des| with altitude first, as multicopter position controllers do.
     """
 
     position_gain: tuple[float, ...] = spec(
@@ -74,6 +78,12 @@ class FlatnessConfig:
     )
     rate_gain: tuple[float, ...] = spec(
         (25.0, 25.0, 10.0), "K_omega on the body-rate error [1/s]", minimum=0.0, length=3
+    )
+    max_thrust_fraction: float = spec(
+        0.9,
+        "cap on the demanded collective thrust |f_des| as a fraction of the rotors' total 4 k_T Omega_max^2; "
+        "above it the vertical part is kept and the horizontal part shortened (the rest is torque headroom)",
+        minimum=0.0, maximum=1.0, exclusive_minimum=True,
     )
 
 

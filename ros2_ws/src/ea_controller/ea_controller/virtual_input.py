@@ -24,7 +24,8 @@ are the reference's ω_ref and ω̇_ref transported into the current body frame,
 of R_des (which would need the estimated jerk); at zero tracking error R_des = R_ref and they
 coincide, so ν is then pure feed-forward. (ii) f_des ignores
 the lateral drag (as the reference's own attitude does); it is left to the position feedback,
-which gives a steady position lag of about |f_aero,xy| / (m K_p).
+which gives a steady position lag of about |f_aero,xy| / (m K_p). (iii) |f_des| is capped at
+``max_thrust_fraction`` of the rotors' total thrust, altitude first (see :func:`limit_thrust_vector`).
 """
 
 from __future__ import annotations
@@ -106,6 +107,24 @@ def desired_rotation(thrust_direction: np.ndarray, yaw: float, fallback: np.ndar
     return np.column_stack([b1, b2, b3])
 
 
+def limit_thrust_vector(thrust: np.ndarray, limit: float) -> np.ndarray:
+    """The demanded thrust vector f_des [N, world] shortened to |f| <= ``limit`` with altitude first.
+
+    Inside the limit f is returned unchanged (the same array). Beyond it the vertical component is kept
+    (clipped to the limit) and the horizontal one scaled to the remaining sqrt(limit^2 - f_z^2), so a
+    saturated maneuver costs lateral acceleration, never lift.
+    """
+    magnitude_sq = float(thrust @ thrust)
+    if magnitude_sq <= limit * limit:
+        return thrust
+    vertical = min(max(float(thrust[2]), -limit), limit)
+    horizontal = thrust[0:2]
+    horizontal_norm = math.sqrt(float(horizontal @ horizontal))
+    room = math.sqrt(max(limit * limit - vertical * vertical, 0.0))
+    scale = room / horizontal_norm if horizontal_norm > 0.0 else 0.0
+    return np.array([horizontal[0] * scale, horizontal[1] * scale, vertical])
+
+
 def virtual_input_flatness(
     x_hat: np.ndarray, ref: ReferenceState, cfg: FlatnessConfig, params: VehicleParams
 ) -> np.ndarray:
@@ -121,6 +140,10 @@ def virtual_input_flatness(
         + np.asarray(cfg.velocity_gain) * (ref.velocity - rotation @ velocity_body)
     )
     f_des = params.mass * (a_des - params.gravity_world)
+    limited = limit_thrust_vector(f_des, cfg.max_thrust_fraction * 4.0 * params.max_rotor_thrust)
+    if limited is not f_des:  # saturated: demand only what the rotors can give
+        f_des = limited
+        a_des = f_des / params.mass + params.gravity_world
     r_des = desired_rotation(f_des, ref.yaw, rotation)
 
     nu = np.empty(VIRTUAL_DIM)

@@ -104,3 +104,15 @@ def test_lqr_yaw_loop_is_stable_at_one_kilohertz(params, make_hover):
     _, states, _, saturated = simulate(params, cfg, x0, lambda t: target, 1.0, 1e-3)
     assert not saturated
     assert np.max(np.abs(states[-200:, 11])) < 1e-4
+
+
+def test_flatness_flies_an_infeasible_position_step_upright(params, make_hover):
+    # A 20 m lateral jump asks K_p * 20 = 60 m/s^2 at once; the rotors give at most ~14 m/s^2 sideways
+    # while holding altitude (thrust-to-weight 1.77). Uncapped, the law tilts past 90 degrees and the
+    # vehicle falls; with |f_des| capped, altitude first, it flies the jump with a bounded tilt.
+    target = make_hover(position=(0.0, 20.0, 3.0))
+    x0 = make_state(np.array([0.0, 0.0, 3.0]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+    _, states, errors, _ = simulate(params, ControllerConfig(), x0, lambda t: target, duration=8.0, dt=1e-3)
+    assert np.max(np.abs(states[:, 6:8])) < np.radians(75.0)  # never near inverted
+    assert np.max(np.abs(errors[:, 2])) < 0.5  # altitude held within half a metre
+    assert np.linalg.norm(errors[-1]) < 0.01  # and it arrives

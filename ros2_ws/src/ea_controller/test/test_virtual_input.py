@@ -10,6 +10,7 @@ import scipy.linalg
 from ea_controller.config import FlatnessConfig, LqrConfig
 from ea_controller.virtual_input import (
     desired_rotation,
+    limit_thrust_vector,
     lqr_gain,
     perceived_error12,
     virtual_input_flatness,
@@ -198,3 +199,32 @@ def test_flatness_feed_forward_is_the_derivative_of_the_desired_rate(params, mak
         -desired_rate(2 * h) + 8 * desired_rate(h) - 8 * desired_rate(-h) + desired_rate(-2 * h)
     ) / (12 * h)
     np.testing.assert_allclose(nu[3:6], derivative, atol=1e-6)
+
+
+@settings(max_examples=300)
+@given(st.floats(-60.0, 60.0), st.floats(-60.0, 60.0), st.floats(-30.0, 60.0), st.floats(1.0, 40.0))
+def test_thrust_limit_keeps_altitude_first_and_the_horizontal_direction(fx, fy, fz, limit):
+    thrust = np.array([fx, fy, fz])
+    limited = limit_thrust_vector(thrust, limit)
+    if np.linalg.norm(thrust) <= limit:
+        assert limited is thrust  # inside the limit: untouched, bit for bit
+        return
+    assert np.linalg.norm(limited) <= limit * (1 + 1e-12)
+    assert limited[2] == pytest.approx(np.clip(fz, -limit, limit))  # the vertical demand is kept first
+    if abs(fz) < limit:
+        assert np.linalg.norm(limited) == pytest.approx(limit)  # the rest of the budget goes sideways
+    horizontal, kept = thrust[:2], limited[:2]
+    if np.linalg.norm(kept) > 1e-9:
+        assert np.dot(horizontal, kept) == pytest.approx(np.linalg.norm(horizontal) * np.linalg.norm(kept))
+
+
+def test_flatness_demands_no_more_than_the_thrust_cap(params, make_hover):
+    ref = make_hover(position=(0.0, 30.0, 1.0))  # 30 m away: K_p e alone is 90 m/s^2
+    x = hover_state(np.array([0.0, 0.0, 1.0]))
+    cfg = FlatnessConfig()
+    nu = virtual_input_flatness(x, ref, cfg, params)
+    # At level attitude ν_z is the demanded vertical acceleration: the cap keeps it at hover (0), and
+    # the demanded world acceleration's horizontal part is what is left of the thrust budget.
+    assert nu[2] == pytest.approx(0.0, abs=1e-9)
+    budget = cfg.max_thrust_fraction * 4.0 * params.max_rotor_thrust
+    assert nu[1] == pytest.approx(math.sqrt(budget**2 - params.hover_thrust**2) / params.mass, rel=1e-9)
