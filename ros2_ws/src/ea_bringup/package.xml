@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>ea_model</exec_depend>
+  <exec_depend>ea_ros</exec_depend>
   <exec_depend>ea_sim</exec_depend>
   <exec_depend>ea_estimator</exec_depend>
   <exec_depend>ea_reference</exec_depend>

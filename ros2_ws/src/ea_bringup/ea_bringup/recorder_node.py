@@ -9,7 +9,7 @@ for /sim/step), then closes the bag and exits 0 (1 if the drain timed out).
 /rosout is read TRANSIENT_LOCAL (rcl's rosout publishers offer TRANSIENT_LOCAL, depth 1000, 10 s
 lifespan), so log lines published before the recorder matched are delivered too. /parameter_events
 publishers are VOLATILE (a TRANSIENT_LOCAL reader would not match them): instead the nodes wait for
-the recorder's subscription before declaring parameters (ea_model.node_support), and the recorder
+the recorder's subscription before declaring parameters (ea_ros.node_support), and the recorder
 subscribes before declaring its own, buffering until its bag is open.
 """
 
@@ -21,8 +21,8 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import load_params_file
-from ea_model.node_support import PROTOCOL_QOS, declare_graph_parameters, spin_node
-from ea_model.ros_messages import message_to_manifest
+from ea_ros.node_support import PROTOCOL_QOS, declare_graph_parameters, spin_node
+from ea_ros.ros_messages import message_to_manifest
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

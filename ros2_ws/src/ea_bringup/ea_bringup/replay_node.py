@@ -17,14 +17,14 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ea_model.node_support import (
+from ea_ros.node_support import (
     PROTOCOL_QOS,
     declare_graph_parameters,
     spin_node,
     wait_all_acked,
     wait_for_subscribers,
 )
-from ea_model.ros_messages import message_to_manifest, stamp_to_ns
+from ea_ros.ros_messages import message_to_manifest, stamp_to_ns
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor

@@ -342,7 +342,7 @@ import rclpy
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
-from ea_model.node_support import PROTOCOL_QOS
+from ea_ros.node_support import PROTOCOL_QOS
 rclpy.init()
 node = rclpy.create_node("ea_test_injector", start_parameter_services=False)
 imu = node.create_publisher(Imu, "/imu", PROTOCOL_QOS)

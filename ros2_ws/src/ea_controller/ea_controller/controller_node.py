@@ -17,18 +17,22 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ea_model.config import field_specs, from_params
-from ea_model.node_support import (
+from ea_model.config import from_params
+from ea_model.params import VehicleParams
+from ea_model.reference_state import reference_from_setpoint
+from ea_model.settings import RunSettings
+from ea_reference.config import ReferenceConfig
+from ea_reference.reference import make_reference
+from ea_ros.node_support import (
     PROTOCOL_QOS,
+    LockstepNode,
     declare_config,
     declare_graph_parameters,
     finish,
+    parameter_specs,
     spin_node,
-    wait_for_subscribers,
 )
-from ea_model.params import VehicleParams
-from ea_model.reference_state import reference_from_setpoint
-from ea_model.ros_messages import (
+from ea_ros.ros_messages import (
     controller_diagnostics_to_message,
     message_to_manifest,
     message_to_setpoint,
@@ -37,14 +41,10 @@ from ea_model.ros_messages import (
     step_of_stamp,
     wrench_to_message,
 )
-from ea_model.settings import RunSettings
-from ea_model.validation import MessageGuard
-from ea_reference.config import ReferenceConfig
-from ea_reference.reference import make_reference
+from ea_ros.validation import MessageGuard
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ea_controller.config import MODES, controller_config_from_params, controller_field_specs
@@ -55,15 +55,13 @@ MODE_PARAMETER = "controller.mode"
 
 
 def controller_parameter_specs() -> dict:
-    specs = {}
-    specs.update(field_specs(RunSettings, ""))
-    specs.update(field_specs(VehicleParams, "vehicle."))
-    specs.update(controller_field_specs())
-    specs.update(field_specs(ReferenceConfig, "reference."))
-    return specs
+    return parameter_specs((RunSettings, ""), (VehicleParams, "vehicle."), controller_field_specs(),
+                           (ReferenceConfig, "reference."))
 
 
-class ControllerNode(Node):
+class ControllerNode(LockstepNode):
+    """INDI or EA-INDI (``controller.mode``, settable in flight): one /cmd per (/odom, /reference) step."""
+
     def __init__(self) -> None:
         super().__init__("ea_controller")
         flat = declare_config(self, controller_parameter_specs())
@@ -82,8 +80,6 @@ class ControllerNode(Node):
         self.refs: dict[int, MultiDOFJointTrajectory] = {}
         self.k = 0
         self.done_steps: int | None = None
-        self.ready = False
-        self.last_progress = time.monotonic()
         self.guard = MessageGuard(self.get_logger())
         self.guard.future_slack = self.graph["future_slack_steps"]
         self.pubs = {
@@ -163,16 +159,7 @@ class ControllerNode(Node):
         return ", ".join(f"{t}(step {self.k})" for t in names)
 
     def run(self, executor) -> None:
-        wait_for_subscribers(self, executor, self.pubs, self.graph["expected_subscribers"],
-                             self.graph["startup_timeout_s"])
-        self.ready = True
-        self._advance()
-        self.last_progress = time.monotonic()
-        timeout = self.graph["step_timeout_s"]
-        while self.done_steps is None or self.k < self.done_steps:
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() - self.last_progress > timeout:
-                raise RuntimeError(f"ea_controller: timeout after {timeout:g} s waiting for {self.missing()}")
+        self.serve(executor, lambda: self.done_steps is not None and self.k >= self.done_steps, self.missing)
         finish(self, executor, self.pubs, f"done after {self.k} steps; {self.guard.summary()}")
 
 

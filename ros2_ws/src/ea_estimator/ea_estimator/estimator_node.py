@@ -12,17 +12,21 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ea_model.config import field_specs, from_params
-from ea_model.node_support import (
+from ea_model.config import from_params
+from ea_model.params import VehicleParams
+from ea_model.settings import RunSettings
+from ea_reference.config import ReferenceConfig
+from ea_reference.reference import make_reference
+from ea_ros.node_support import (
     PROTOCOL_QOS,
+    LockstepNode,
     declare_config,
     declare_graph_parameters,
     finish,
+    parameter_specs,
     spin_node,
-    wait_for_subscribers,
 )
-from ea_model.params import VehicleParams
-from ea_model.ros_messages import (
+from ea_ros.ros_messages import (
     imu_to_samples,
     message_to_manifest,
     message_to_wrench,
@@ -31,13 +35,9 @@ from ea_model.ros_messages import (
     step_of_stamp,
     velocity_to_sample,
 )
-from ea_model.settings import RunSettings
-from ea_model.validation import MessageGuard
-from ea_reference.config import ReferenceConfig
-from ea_reference.reference import make_reference
+from ea_ros.validation import MessageGuard
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from ea_estimator.config import EstimatorConfig
@@ -52,15 +52,13 @@ from ea_estimator.ekf import (
 
 
 def estimator_parameter_specs() -> dict:
-    specs = {}
-    specs.update(field_specs(RunSettings, ""))
-    specs.update(field_specs(VehicleParams, "vehicle."))
-    specs.update(field_specs(EstimatorConfig, "estimator."))
-    specs.update(field_specs(ReferenceConfig, "reference."))
-    return specs
+    return parameter_specs((RunSettings, ""), (VehicleParams, "vehicle."), (EstimatorConfig, "estimator."),
+                           (ReferenceConfig, "reference."))
 
 
-class EstimatorNode(Node):
+class EstimatorNode(LockstepNode):
+    """EKF over /imu, /position, /velocity and /cmd; one /odom per /sim/step manifest."""
+
     def __init__(self) -> None:
         super().__init__("ea_estimator", start_parameter_services=False)
         flat = declare_config(self, estimator_parameter_specs())
@@ -77,8 +75,6 @@ class EstimatorNode(Node):
         self.samples: dict[tuple[int, str], list] = {}
         self.cmds: dict[int, object] = {}
         self.done_steps: int | None = None
-        self.ready = False
-        self.last_progress = time.monotonic()
         self.guard = MessageGuard(self.get_logger())
         self.guard.future_slack = self.graph["future_slack_steps"]
         self.pubs = {"/odom": self.create_publisher(Odometry, "/odom", PROTOCOL_QOS)}
@@ -162,17 +158,7 @@ class EstimatorNode(Node):
         return ", ".join(f"{t}(step {k})" for t in manifest.topics if (k, t) not in self.samples)
 
     def run(self, executor) -> None:
-        wait_for_subscribers(self, executor, self.pubs, self.graph["expected_subscribers"],
-                             self.graph["startup_timeout_s"])
-        self.ready = True
-        self._advance()
-        self.last_progress = time.monotonic()
-        timeout = self.graph["step_timeout_s"]
-        while not self.finished():
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() - self.last_progress > timeout:
-                raise RuntimeError(f"ea_estimator: timeout after {timeout:g} s at step {self.k} waiting for "
-                                   f"{self.missing()}")
+        self.serve(executor, self.finished, self.missing)
         counts = " ".join(f"{n}={c['accepted']}/{c['rejected']}/{c['stale']}" for n, c in self.ekf.counters.items())
         finish(self, executor, self.pubs, f"done after {self.k} steps; gate accepted/rejected/stale: {counts}; "
                f"{self.guard.summary()}")

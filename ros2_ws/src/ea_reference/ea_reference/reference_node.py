@@ -2,7 +2,7 @@
 
 /clock is subscribed with a RELIABLE KEEP_ALL QoS of its own (rclpy's sim-time subscription is
 best-effort, depth 1, and may drop ticks). The message carries position, attitude quaternion,
-world velocity / acceleration and body rates / angular acceleration (ea_model.ros_messages); the
+world velocity / acceleration and body rates / angular acceleration (ea_ros.ros_messages); the
 controller rebuilds the ReferenceState with ea_model.reference_state.reference_from_setpoint.
 """
 
@@ -12,20 +12,20 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ea_model.config import field_specs, from_params
-from ea_model.node_support import (
+from ea_model.config import from_params
+from ea_model.params import VehicleParams
+from ea_model.reference_state import setpoint_quaternion
+from ea_model.settings import RunSettings
+from ea_ros.node_support import (
     PROTOCOL_QOS,
+    LockstepNode,
     declare_config,
     declare_graph_parameters,
     finish,
+    parameter_specs,
     spin_node,
-    wait_for_subscribers,
 )
-from ea_model.params import VehicleParams
-from ea_model.reference_state import setpoint_quaternion
-from ea_model.ros_messages import message_to_manifest, reference_to_message, step_of_stamp
-from ea_model.settings import RunSettings
-from rclpy.node import Node
+from ea_ros.ros_messages import message_to_manifest, reference_to_message, step_of_stamp
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -34,14 +34,12 @@ from ea_reference.reference import make_reference
 
 
 def reference_parameter_specs() -> dict:
-    specs = {}
-    specs.update(field_specs(RunSettings, ""))
-    specs.update(field_specs(VehicleParams, "vehicle."))
-    specs.update(field_specs(ReferenceConfig, "reference."))
-    return specs
+    return parameter_specs((RunSettings, ""), (VehicleParams, "vehicle."), (ReferenceConfig, "reference."))
 
 
-class ReferenceNode(Node):
+class ReferenceNode(LockstepNode):
+    """One /reference(t_k) per /clock(t_k) tick of the sim."""
+
     def __init__(self) -> None:
         super().__init__("ea_reference", start_parameter_services=False)
         flat = declare_config(self, reference_parameter_specs())
@@ -53,8 +51,6 @@ class ReferenceNode(Node):
         self.pending: list[int] = []
         self.published = 0
         self.done_steps: int | None = None
-        self.ready = False
-        self.last_progress = time.monotonic()
         self.pubs = {"/reference": self.create_publisher(MultiDOFJointTrajectory, "/reference", PROTOCOL_QOS)}
         self.create_subscription(Clock, "/clock", self._on_clock, PROTOCOL_QOS)
         self.create_subscription(DiagnosticArray, "/sim/step", self._on_manifest, PROTOCOL_QOS)
@@ -79,17 +75,8 @@ class ReferenceNode(Node):
         self.pending.clear()
 
     def run(self, executor) -> None:
-        wait_for_subscribers(self, executor, self.pubs, self.graph["expected_subscribers"],
-                             self.graph["startup_timeout_s"])
-        self.ready = True
-        self._advance()
-        self.last_progress = time.monotonic()
-        timeout = self.graph["step_timeout_s"]
-        while self.done_steps is None or self.published < self.done_steps:
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() - self.last_progress > timeout:
-                raise RuntimeError(f"ea_reference: timeout after {timeout:g} s waiting for /clock "
-                                   f"(published {self.published} references)")
+        self.serve(executor, lambda: self.done_steps is not None and self.published >= self.done_steps,
+                   lambda: f"/clock (published {self.published} references)")
         finish(self, executor, self.pubs, f"done after {self.published} references")
 
 

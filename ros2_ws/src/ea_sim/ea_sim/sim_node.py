@@ -15,18 +15,22 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from ea_model.config import field_specs
-from ea_model.node_support import (
+from ea_model.params import VehicleParams
+from ea_model.randomness import stream
+from ea_model.settings import RunSettings
+from ea_model.state import POS
+from ea_reference.config import ReferenceConfig
+from ea_reference.reference import make_reference
+from ea_ros.node_support import (
     PROTOCOL_QOS,
     declare_config,
     declare_graph_parameters,
     finish,
+    parameter_specs,
     spin_node,
     wait_for_subscribers,
 )
-from ea_model.params import VehicleParams
-from ea_model.randomness import stream
-from ea_model.ros_messages import (
+from ea_ros.ros_messages import (
     Manifest,
     manifest_to_message,
     message_to_setpoint,
@@ -38,11 +42,7 @@ from ea_model.ros_messages import (
     step_of_stamp,
     wrench_to_message,
 )
-from ea_model.settings import RunSettings
-from ea_model.state import POS
-from ea_model.validation import MessageGuard
-from ea_reference.config import ReferenceConfig
-from ea_reference.reference import make_reference
+from ea_ros.validation import MessageGuard
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
@@ -64,16 +64,11 @@ from ea_sim.sensors import make_sensor_suite, sample_sensors
 
 
 def sim_parameter_specs() -> dict:
-    specs = {}
-    specs.update(field_specs(RunSettings, ""))
-    specs.update(field_specs(VehicleParams, "vehicle."))
-    specs.update(field_specs(PlantConfig, "sim."))
-    specs.update(field_specs(ImuConfig, "sensors.imu."))
-    specs.update(field_specs(AttitudeSensorConfig, "sensors.attitude."))
-    specs.update(field_specs(PositionSensorConfig, "sensors.position."))
-    specs.update(field_specs(VelocitySensorConfig, "sensors.velocity."))
-    specs.update(field_specs(ReferenceConfig, "reference."))
-    return specs
+    return parameter_specs(
+        (RunSettings, ""), (VehicleParams, "vehicle."), (PlantConfig, "sim."), (ImuConfig, "sensors.imu."),
+        (AttitudeSensorConfig, "sensors.attitude."), (PositionSensorConfig, "sensors.position."),
+        (VelocitySensorConfig, "sensors.velocity."), (ReferenceConfig, "reference."),
+    )
 
 
 class SimNode(Node):

@@ -1,6 +1,6 @@
 """Shared rclpy plumbing of the lockstep node graph: QoS, parameter declaration, start-up matching.
 
-Only the nodes import this module (it imports rclpy); conversions live in ea_model.ros_messages.
+Only the nodes import this module (it imports rclpy); conversions live in ea_ros.ros_messages.
 """
 
 from __future__ import annotations
@@ -8,14 +8,13 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
+from ea_model.config import allowed_text, field_specs
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-from ea_model.config import allowed_text
 
 # Every protocol topic: nothing may be dropped (lockstep by stamp, bursts at the end of a run).
 PROTOCOL_QOS = QoSProfile(
@@ -102,6 +101,18 @@ def declare_config(node: Node, specs: Mapping[str, tuple[Any, Mapping[str, Any]]
     return flat
 
 
+ParameterSpecs = Mapping[str, tuple[Any, Mapping[str, Any]]]
+
+
+def parameter_specs(*sections: tuple[type, str] | ParameterSpecs) -> dict[str, tuple[Any, Mapping[str, Any]]]:
+    """The ``{dotted name: (default, metadata)}`` a node declares: each section is a config dataclass
+    with its prefix (e.g. ``(VehicleParams, "vehicle.")``) or a ready-made spec mapping, in order."""
+    specs: dict[str, tuple[Any, Mapping[str, Any]]] = {}
+    for section in sections:
+        specs.update(field_specs(*section) if isinstance(section, tuple) else section)
+    return specs
+
+
 def declare_graph_parameters(node: Node) -> dict[str, Any]:
     wait_for_parameter_event_subscribers(node)
     out = {}
@@ -139,6 +150,37 @@ def wait_for_subscribers(node: Node, executor, publishers: Mapping[str, Any], ex
             text = ", ".join(f"{t} ({have}/{n} subscribers)" for t, (have, n) in sorted(missing.items()))
             raise RuntimeError(f"{node.get_name()}: start-up timeout after {timeout_s:g} s waiting for {text}")
         executor.spin_once(timeout_sec=0.01)
+
+
+class LockstepNode(Node):
+    """A graph node that serves one simulation step at a time once every subscriber has matched.
+
+    Subclasses set ``self.pubs`` (topic -> publisher) and ``self.graph`` (declare_graph_parameters),
+    implement ``_advance()`` (do every step whose inputs are complete, stamping ``last_progress``;
+    a no-op until ``ready``) and call :meth:`serve` from ``run``.
+    """
+
+    ready: bool = False
+    last_progress: float = 0.0
+    pubs: dict[str, Any]
+    graph: dict[str, Any]
+
+    def _advance(self) -> None:
+        raise NotImplementedError
+
+    def serve(self, executor, done: Callable[[], bool], waiting_for: Callable[[], str]) -> None:
+        """Match the subscribers, then spin until ``done()``; a step that makes no progress for
+        ``step_timeout_s`` raises RuntimeError naming what the node is ``waiting_for()``."""
+        wait_for_subscribers(self, executor, self.pubs, self.graph["expected_subscribers"],
+                             self.graph["startup_timeout_s"])
+        self.ready = True
+        self._advance()
+        self.last_progress = time.monotonic()
+        timeout = self.graph["step_timeout_s"]
+        while not done():
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - self.last_progress > timeout:
+                raise RuntimeError(f"{self.get_name()}: timeout after {timeout:g} s waiting for {waiting_for()}")
 
 
 def wait_all_acked(node: Node, publishers: Mapping[str, Any], timeout_s: float = 5.0) -> bool:

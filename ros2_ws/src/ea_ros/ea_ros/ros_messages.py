@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from ea_model.measurements import AttitudeSample, ImuSample, Measurement, PositionSample, VelocitySample
+from ea_model.state import POS, QUAT, RATE, VEL
 from geometry_msgs.msg import (
     PoseWithCovarianceStamped,
     Transform,
@@ -35,9 +37,6 @@ from geometry_msgs.msg import (
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
-
-from ea_model.measurements import AttitudeSample, ImuSample, Measurement, PositionSample, VelocitySample
-from ea_model.state import POS, QUAT, RATE, VEL
 
 WORLD_FRAME = "world"
 BODY_FRAME = "base_link"

@@ -9,7 +9,9 @@ import pytest
 from ea_model.measurements import AttitudeSample, ImuSample, PositionSample, VelocitySample
 from ea_model.params import VehicleParams
 from ea_model.reference_state import ReferenceState, project_to_setpoint, reference_from_setpoint, setpoint_quaternion
-from ea_model.ros_messages import (
+from ea_model.rotations import quat_from_euler_zyx, rotmat_from_euler_zyx
+from ea_model.state import make_state
+from ea_ros.ros_messages import (
     Manifest,
     controller_diagnostics_to_message,
     imu_to_samples,
@@ -30,8 +32,6 @@ from ea_model.ros_messages import (
     velocity_to_sample,
     wrench_to_message,
 )
-from ea_model.rotations import quat_from_euler_zyx, rotmat_from_euler_zyx
-from ea_model.state import make_state
 from rclpy.serialization import deserialize_message, serialize_message
 
 DT = 0.001

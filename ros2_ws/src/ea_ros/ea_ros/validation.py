@@ -178,7 +178,7 @@ class MessageGuard:
         ``stale_ok``: an older stamp is returned (the caller counts it as a late sample) instead of
         being ignored as a duplicate.
         """
-        from ea_model.ros_messages import stamp_to_ns, step_of_stamp
+        from ea_ros.ros_messages import stamp_to_ns, step_of_stamp
 
         try:
             k = step_of_stamp(msg.header.stamp, dt)

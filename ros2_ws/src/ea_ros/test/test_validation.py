@@ -6,14 +6,14 @@ import math
 
 import numpy as np
 from ea_model.measurements import AttitudeSample, ImuSample, PositionSample, VelocitySample
-from ea_model.ros_messages import (
+from ea_ros.ros_messages import (
     reference_to_message,
     samples_to_messages,
     stamp_of_step,
     state_to_odometry,
     wrench_to_message,
 )
-from ea_model.validation import MessageGuard, check_step, validate
+from ea_ros.validation import MessageGuard, check_step, validate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
