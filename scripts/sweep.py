@@ -117,6 +117,7 @@ def main(argv: list[str]) -> int:
         "flights": len(jobs), "simulated time [s]": f"{simulated:.0f}",
         "wall time of this invocation [s]": f"{time.monotonic() - start:.0f} (resumed runs cost nothing)",
         "parallel jobs": args.jobs,
+        "flights flown at git revision(s)": ", ".join(sorted({str(r.get("git_revision", "unrecorded")) for r in rows})),
     }
     write_page(command, args.page, aggregates, nees, settings, figures)
     (args.out / "summary.json").write_text(json.dumps({"settings": settings, "aggregate": aggregates}, indent=2,

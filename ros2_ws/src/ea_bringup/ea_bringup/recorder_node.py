@@ -29,6 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 
 from ea_bringup.bag import BagWriter
+from ea_bringup.provenance import git_revision
 
 TOPICS = {
     "/clock": "rosgraph_msgs/msg/Clock",
@@ -80,7 +81,8 @@ class RecorderNode(Node):
         self.drain_timeout = self.declare_parameter("drain_timeout_s", 10.0, ro).value
         if not bag_dir:
             raise RuntimeError("ea_recorder: parameter bag_dir is required")
-        metadata = {"node": "ea_recorder"}
+        # The code that flew the run travels with its bag (same revision + config + seed = same payloads).
+        metadata = {"node": "ea_recorder", "git_revision": git_revision()}
         if params_file:
             metadata.update({k: repr(v) for k, v in sorted(load_params_file(params_file).items())})
             metadata["params_file_text"] = Path(params_file).read_text()

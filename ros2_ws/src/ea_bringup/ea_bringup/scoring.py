@@ -226,5 +226,7 @@ def score_bag(bag_path: Path | str, skip_s: float = 0.0) -> dict[str, Any]:
         "outside_faults": outside_faults,
         "message_counts": topic_message_counts(bag_dir),
         "stopped": record.stopped_reason or None,
+        "git_revision": read_bag_metadata(bag_dir).get(RUN_CONFIG_METADATA_NAME, {}).get("git_revision",
+                                                                                         "unrecorded"),
     }
     return out

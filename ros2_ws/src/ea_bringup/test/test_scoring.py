@@ -112,6 +112,10 @@ def test_score_short_flight_equals_core(tmp_path):
     assert score["max_load_factor"] is None or score["max_load_factor"] > 0.5
     assert [(s["mode"], s["from_s"], s["to_s"]) for s in score["segments"]] == [("baseline", 0.0, 0.5)]
     assert score["message_counts"]["/odom"] == 500
+    # the bag names the code that flew it: this checkout's HEAD, as git itself reports it
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parents[4],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    assert score["git_revision"].split()[0] == head
     json.dumps(score, allow_nan=False)
 
 
