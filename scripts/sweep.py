@@ -63,7 +63,7 @@ def main(argv: list[str]) -> int:
     from ea_bringup import sweep
     from ea_bringup.graph_record import record_from_bag
     from ea_bringup.loop_config import flight_config
-    from ea_bringup.results_page import awareness_figures, rmse_vs_speed_figure, write_page
+    from ea_bringup.results_page import awareness_figures, maneuver_demand, rmse_vs_speed_figure, write_page
 
     args = parse_args(argv)
     cycles = 10.0 if args.full else args.cycles
@@ -98,18 +98,20 @@ def main(argv: list[str]) -> int:
 
     figure_dir = args.page.parent / "figures" / "results"
     figures: dict = {"rmse": rmse_vs_speed_figure(aggregates, figure_dir / "rmse_vs_speed.png")}
-    awareness = {}
+    awareness, demands = {}, {}
     for row in rows:
         if row["reference"] == "lateral_step":
             run_dir = args.out / "runs" / row["name"]
-            awareness[(row["preset"], row["value"], row["mode"])] = record_from_bag(
-                run_dir / "bag", flight_config(str(run_dir / "params.yaml")))
+            key = (row["preset"], row["value"], row["mode"])
+            config = flight_config(str(run_dir / "params.yaml"))
+            awareness[key] = record_from_bag(run_dir / "bag", config)
+            demands[key] = maneuver_demand(config, row["planned_duration_s"])
     if awareness:
         figures["awareness"] = awareness_figures(awareness, figure_dir)
         figures["awareness_rows"] = [
-            {**row, "det_drop": float(1.0 - np.nanmin(awareness[(row["preset"], row["value"], row["mode"])]
-                                                  .det_correlation))}
-            for row in rows if row["reference"] == "lateral_step"]
+            {**row, **demands[key], "det_drop": float(1.0 - np.nanmin(awareness[key].det_correlation))}
+            for row in rows if row["reference"] == "lateral_step"
+            for key in [(row["preset"], row["value"], row["mode"])]]
     command = "./scripts/sweep.py" + ("" if not argv else " " + shlex.join(argv))
     settings = {
         "periods [s]": args.periods, "presets": args.presets, "modes": args.modes, "seeds": args.seeds,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Sequence
+from itertools import pairwise
 from pathlib import Path
 
 import matplotlib
@@ -82,9 +83,54 @@ def rmse_vs_speed_figure(aggregates: Sequence[dict], path: Path) -> Path:
     return path
 
 
+def maneuver_demand(config, duration_s: float, dt: float = 1e-3) -> dict[str, float]:
+    """What a reference asks of the vehicle against what it can give, for reading the awareness flights.
+
+    ``peak_demand_mps2``: the largest horizontal acceleration of the reference over the flight.
+    ``available_mps2``: the horizontal acceleration the vehicle can hold at constant altitude: with the
+    flatness law, what its thrust cap (``controller.flatness.max_thrust_fraction``) leaves beside m g;
+    with the public code's LQR (no cap), the rotors' full thrust.
+    """
+    from ea_controller.virtual_input import limit_thrust_vector
+    from ea_reference.reference import make_reference
+
+    vehicle = config.vehicle
+    reference = make_reference(config.reference)
+    peak = max(float(np.hypot(*reference.at(k * dt, vehicle).acceleration[:2]))
+               for k in range(round(duration_s / dt) + 1))
+    fraction = (config.controller.flatness.max_thrust_fraction
+                if config.controller.virtual_input == "flatness" else 1.0)
+    budget = fraction * 4.0 * vehicle.max_rotor_thrust
+    sideways = limit_thrust_vector(np.array([1e9, 0.0, vehicle.hover_thrust]), budget)
+    return {"peak_demand_mps2": peak, "available_mps2": float(sideways[0]) / vehicle.mass}
+
+
+def awareness_statements(rows: Sequence[dict]) -> list[str]:
+    """Plain findings of the lateral-step flights, derived from the outcome rows."""
+    lines = []
+    for preset in sorted({r["preset"] for r in rows}):
+        group = sorted((r for r in rows if r["preset"] == preset), key=lambda r: (r["value"], r["mode"]))
+        for row in group:
+            outcome = "stopped: " + row["stopped"] if row.get("stopped") else "completed"
+            feasible = row["peak_demand_mps2"] <= row["available_mps2"]
+            lines.append(
+                f"* {preset}, v_y = {row['value']:g} m/s, {row['mode']}: the step asks up to "
+                f"{row['peak_demand_mps2']:.1f} m/s² sideways, the vehicle can hold {row['available_mps2']:.1f} "
+                f"m/s² at constant altitude ({'feasible' if feasible else 'infeasible: the flight saturates'}); "
+                f"min det Σ̄ = {1.0 - row['det_drop']:.3f}; {outcome}.")
+        completed = [r for r in group if not r.get("stopped")]
+        for mode in ("baseline", "ea"):
+            drops = [(r["value"], r["det_drop"]) for r in completed if r["mode"] == mode]
+            if len(drops) > 1:
+                ordered = all(a[1] <= b[1] for a, b in pairwise(drops))
+                lines.append(f"* {preset}, {mode}: the det Σ̄ dip {'grows' if ordered else 'does not grow'} "
+                             "monotonically with the commanded velocity (the paper: it spikes in proportion to v_y).")
+    return lines
+
+
 def awareness_figures(records: dict[tuple[str, float, str], object], out_dir: Path) -> list[Path]:
     """Per preset: lateral velocity and roll (fig:EA_aware_1) and det Σ̄ (fig:EA_2) over time."""
-    from ea_model.rotations import euler_zyx_from_quat, quat_to_rotmat
+    from ea_model.rotations import euler_zyx_from_quat, quat_to_rotmat, rotmat_from_euler_zyx
 
     paths = []
     colours = {2.0: "#1f77b4", 5.0: "#2ca02c", 8.0: "#d62728"}
@@ -98,6 +144,9 @@ def awareness_figures(records: dict[tuple[str, float, str], object], out_dir: Pa
             vy = [(quat_to_rotmat(x[6:10]) @ x[3:6])[1] for x in record.x_true]
             roll = [math.degrees(euler_zyx_from_quat(x[6:10])[0]) for x in record.x_true]
             axes[0].plot(record.time, vy, color=colour, linestyle=style, linewidth=1, label=f"{velocity:g} m/s {mode}")
+            if mode == "baseline" or (p, velocity, "baseline") not in records:  # the command, once per velocity
+                commanded = [(rotmat_from_euler_zyx(r[6:9]) @ r[3:6])[1] for r in record.reference12]
+                axes[0].plot(record.time, commanded, color=colour, linestyle=":", linewidth=0.8)
             axes[1].plot(record.time, roll, color=colour, linestyle=style, linewidth=1)
             axes[2].plot(record.time, record.det_correlation, color=colour, linestyle=style, linewidth=1)
         for ax in axes:
@@ -108,7 +157,7 @@ def awareness_figures(records: dict[tuple[str, float, str], object], out_dir: Pa
         axes[2].set_ylabel("det Σ̄")
         axes[2].set_xlabel("t [s]")
         axes[0].legend(fontsize=7, ncol=3)
-        fig.suptitle(f"awareness maneuver ({preset}): baseline dashed, EA solid")
+        fig.suptitle(f"awareness maneuver ({preset}): baseline dashed, EA solid, reference dotted")
         fig.tight_layout()
         path = out_dir / f"awareness_{preset}.png"
         fig.savefig(path)
@@ -208,12 +257,17 @@ def write_page(command: str, out: Path, aggregates: Sequence[dict], nees: Sequen
                   "Hover, lateral velocity step v_ref,y ∈ {2, 5, 8} m/s for 2 s from t = 2 s (edges smoothed "
                   "over `reference.step_rise_s`), then hover.", ""]
         lines += [f"![awareness]({p.relative_to(out.parent)})" for p in figures["awareness"]]
-        lines += ["", "| preset | v_y [m/s] | mode | flown [s] | max det Σ̄ drop (1 − min det Σ̄) | outcome |",
-                  "|---|---|---|---|---|---|"]
-        for row in sorted(figures.get("awareness_rows", []), key=lambda r: (r["preset"], r["value"], r["mode"])):
+        lines += ["", "| preset | v_y [m/s] | mode | flown [s] | peak demanded / holdable lateral accel. [m/s²] | "
+                  "max det Σ̄ drop (1 − min det Σ̄) | outcome |",
+                  "|---|---|---|---|---|---|---|"]
+        rows = sorted(figures.get("awareness_rows", []), key=lambda r: (r["preset"], r["value"], r["mode"]))
+        for row in rows:
             outcome = row.get("stopped") or "completed"
             lines.append(f"| {row['preset']} | {row['value']:g} | {row['mode']} | {row['duration_s']:.2f} | "
+                         f"{row.get('peak_demand_mps2', math.nan):.1f} / {row.get('available_mps2', math.nan):.1f} | "
                          f"{row.get('det_drop', float('nan')):.3f} | {outcome} |")
+        lines += ["", "What this shows (generated from the rows above):", ""]
+        lines += awareness_statements([r for r in rows if "peak_demand_mps2" in r])
         lines.append("")
     out.write_text("\n".join(lines) + "\n")
     return out

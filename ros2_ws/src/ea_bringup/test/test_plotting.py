@@ -6,6 +6,7 @@ from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
+import pytest
 from ea_bringup.closed_loop import run_closed_loop
 from ea_bringup.loop_config import flight_config
 from ea_bringup.plotting import DPI, FIGURE_SIZE, LabelledFlight, flight_colours, plot_all
@@ -48,3 +49,19 @@ def test_plot_cli_on_a_recorded_flight(tmp_path: Path) -> None:
     bad = subprocess.run([sys.executable, str(root / "scripts" / "plot.py"), str(tmp_path)], capture_output=True,
                          text=True, env=env, timeout=60)
     assert bad.returncode == 2 and "not a bag" in bad.stderr
+
+
+def test_maneuver_demand_of_the_lateral_step_against_closed_forms() -> None:
+    from ea_bringup.loop_config import flight_config
+    from ea_bringup.results_page import maneuver_demand
+
+    for velocity, rise in ((2.0, 0.5), (8.0, 0.25)):
+        config = flight_config("paper_text", {"reference.kind": "lateral_step", "reference.step_velocity_mps": velocity,
+                                              "reference.step_rise_s": rise})
+        demand = maneuver_demand(config, 8.0)  # the mid-rise instants (t = 2 s, 4 s) lie on its 1 ms grid
+        # the C^4 smoothstep's steepest slope is 630 (1/2 · 1/2)^4 = 2.4609 at mid-rise
+        assert demand["peak_demand_mps2"] == pytest.approx(velocity * 630.0 / 256.0 / rise, rel=1e-6)
+        vehicle = config.vehicle
+        budget = 0.9 * 4.0 * vehicle.thrust_constant * (vehicle.max_rotor_speed_rpm * 2.0 * np.pi / 60.0) ** 2
+        holdable = np.sqrt(budget**2 - (vehicle.mass * vehicle.gravity) ** 2) / vehicle.mass
+        assert demand["available_mps2"] == pytest.approx(holdable, rel=1e-9)
