@@ -63,7 +63,13 @@ def main(argv: list[str]) -> int:
     from ea_bringup import sweep
     from ea_bringup.graph_record import record_from_bag
     from ea_bringup.loop_config import flight_config
-    from ea_bringup.results_page import awareness_figures, maneuver_demand, rmse_vs_speed_figure, write_page
+    from ea_bringup.results_page import (
+        awareness_figures,
+        maneuver_demand,
+        nees_per_run_figure,
+        rmse_vs_speed_figure,
+        write_page,
+    )
 
     args = parse_args(argv)
     cycles = 10.0 if args.full else args.cycles
@@ -97,7 +103,8 @@ def main(argv: list[str]) -> int:
     sweep.write_csv(nees, args.out / "nees.csv")
 
     figure_dir = args.page.parent / "figures" / "results"
-    figures: dict = {"rmse": rmse_vs_speed_figure(aggregates, figure_dir / "rmse_vs_speed.png")}
+    figures: dict = {"rmse": rmse_vs_speed_figure(aggregates, figure_dir / "rmse_vs_speed.png"),
+                     "nees": nees_per_run_figure(rows, figure_dir / "nees_per_run.png")}
     awareness, demands = {}, {}
     for row in rows:
         if row["reference"] == "lateral_step":

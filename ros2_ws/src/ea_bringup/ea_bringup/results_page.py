@@ -16,6 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 import numpy as np
 
 from ea_bringup.plotting import MODE_COLOURS
@@ -76,6 +77,47 @@ def rmse_vs_speed_figure(aggregates: Sequence[dict], path: Path) -> Path:
         ax.set_yscale("log")
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def nees_per_run_figure(rows: Sequence[dict], path: Path) -> Path:
+    """Every run's averaged pose and twist NEES (6 dof each), grouped by preset, reference and mode.
+
+    The dashed lines are the per-step 95 % χ² band; a consistent filter's run averages sit near 6.
+    """
+    from ea_bringup.consistency import ConsistencySummary
+
+    runs = sorted((r for r in rows if "nees_pose_nees_mean" in r),
+                  key=lambda r: (r["preset"], r["reference"], -float(r["value"]), r["mode"], r["seed"]))
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), dpi=100, sharex=True)
+    low, high = ConsistencySummary.band()
+    for ax, key, title in ((axes[0], "nees_pose_nees_mean", "pose NEES"),
+                           (axes[1], "nees_twist_nees_mean", "twist NEES")):
+        for i, row in enumerate(runs):
+            ax.plot(i, row[key], "o", markersize=3, color=MODE_COLOURS[row["mode"]])
+        for level in (low, 6.0, high):
+            ax.axhline(level, color="0.4", linestyle="--" if level != 6.0 else "-", linewidth=0.8)
+        ax.set_yscale("log")
+        ax.set_ylabel(f"run-averaged {title}")
+        ax.grid(alpha=0.3, which="both")
+    keys = [(r["preset"], r["reference"], float(r["value"])) for r in runs]
+    starts = [i for i, key in enumerate(keys) if i == 0 or key != keys[i - 1]]
+    ends = [*starts[1:], len(runs)]
+    short = {"lemniscate": "T", "lateral_step": "v_y"}
+    for ax in axes:
+        for start in starts[1:]:
+            ax.axvline(start - 0.5, color="0.8", linewidth=0.6)
+        ax.yaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    axes[1].set_xticks([0.5 * (a + b - 1) for a, b in zip(starts, ends, strict=True)],
+                       [f"{keys[a][0]} {short.get(keys[a][1], keys[a][1])} {keys[a][2]:g}" for a in starts],
+                       fontsize=6, rotation=60, ha="right")
+    axes[0].set_title("estimator consistency per run (baseline brown, EA green; expected 6, per-step 95 % band dashed)",
+                      fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
@@ -246,6 +288,9 @@ def write_page(command: str, out: Path, aggregates: Sequence[dict], nees: Sequen
         lines.append(f"| {row['preset']} | {row['reference']} | {row['value']:g} | {row['mode']} | {row['runs']} | "
                      f"{row['pose_nees']:.2f} | {row['twist_nees']:.2f} | {100 * row['pose_in_band']:.0f} % | "
                      f"{100 * row['twist_in_band']:.0f} % |")
+    if figures.get("nees"):
+        lines += ["", "Every run's averages (one dot per run; `results/runs.csv` holds the numbers):", "",
+                  f"![NEES per run]({figures['nees'].relative_to(out.parent)})"]
     lines += ["", "## What reproduces and what does not (generated from the numbers above)", ""]
     lines += statements(aggregates)
     lines += ["", "Known differences from the paper's setting: the public code measures the whole state almost "

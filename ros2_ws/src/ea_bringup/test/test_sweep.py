@@ -38,6 +38,7 @@ def test_tiny_sweep_end_to_end_and_resume(tmp_path: Path) -> None:
     assert "| 10 |" in text and (page.parent / "figures" / "results" / "rmse_vs_speed.png").stat().st_size > 10_000
     assert "## Awareness maneuver" in text and "m/s² at constant altitude" in text  # the outcome statements
     assert (page.parent / "figures" / "results" / "awareness_paper_text.png").stat().st_size > 10_000
+    assert (page.parent / "figures" / "results" / "nees_per_run.png").stat().st_size > 10_000
     # resume: nothing is flown again, the scores are read back
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("score.json")}
     second = run_sweep(out, page)
