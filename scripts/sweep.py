@@ -51,6 +51,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=ROOT / "results", help="results directory")
     parser.add_argument("--page", type=Path, default=ROOT / "docs" / "results.md", help="generated page")
     parser.add_argument("--dry-run", action="store_true", help="list the jobs and the simulated time, fly nothing")
+    parser.add_argument("--rescore", action="store_true",
+                        help="score every complete run again from its bag (after a scoring change); fly only "
+                             "what is missing")
     return parser.parse_args(argv)
 
 
@@ -94,7 +97,7 @@ def main(argv: list[str]) -> int:
         print(f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total}  elapsed {time.monotonic() - start:6.0f} s"
               f"  ETA {eta_s:6.0f} s  {job.name}", flush=True)
 
-    rows = sweep.execute(jobs, args.out, args.jobs, args.domain_base, progress)
+    rows = sweep.execute(jobs, args.out, args.jobs, args.domain_base, progress, args.rescore)
     rows.sort(key=lambda r: r["name"])
     sweep.write_csv(rows, args.out / "runs.csv")
     aggregates = sweep.aggregate(rows)

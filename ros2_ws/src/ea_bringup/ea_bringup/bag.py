@@ -1073,20 +1073,25 @@ def _decoder_factories() -> list[Any]:
 
 
 def read_bag(
-    bag_dir: Path | str, *, tolerate_truncation: bool = False
+    bag_dir: Path | str, *, tolerate_truncation: bool = False, topics: Iterable[str] | None = None
 ) -> Iterator[tuple[str, str, int, Any]]:
     """Yield ``(topic, type_name, log_time_ns, message)`` for every message, in log-time order.
+
+    ``topics`` restricts the read to those topics; the others are not even decoded (decoding is
+    most of the cost of reading a bag).
 
     Messages are mcap-ros2-support dynamic objects (attribute access like the rclpy message; no ROS
     runtime needed).  A file without summary (writer crashed) raises :class:`BagError` unless
     ``tolerate_truncation``: then it is read in file order with mcap's non-seeking reader up to the
     last complete chunk.
     """
+    selected = None if topics is None else set(topics)
     for path in _bag_files(bag_dir):
         with open(path, "rb") as stream:
             if _is_complete(stream):
                 reader = make_reader(stream, decoder_factories=_decoder_factories())
-                for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
+                for schema, channel, message, decoded in reader.iter_decoded_messages(
+                        topics=None if selected is None else sorted(selected), log_time_order=True):
                     yield channel.topic, schema.name if schema else "", message.log_time, decoded
                 continue
             if not tolerate_truncation:
@@ -1103,7 +1108,8 @@ def read_bag(
                     break
                 except Exception:  # truncated/corrupt tail: stop at the last readable record
                     break
-                yield channel.topic, schema.name if schema else "", message.log_time, decoded
+                if selected is None or channel.topic in selected:
+                    yield channel.topic, schema.name if schema else "", message.log_time, decoded
 
 
 def _scan_records(stream: io.BufferedReader) -> Iterator[Any]:

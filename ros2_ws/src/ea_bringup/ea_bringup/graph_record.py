@@ -35,11 +35,8 @@ def _odom_state(m) -> list[float]:
 
 def bag_arrays(bag_dir: Path | str, topics: Iterable[str] | None = None) -> dict[str, dict[int, object]]:
     """``{topic: {stamp_ns: row}}`` of the per-step topics (rows as lists / dicts, see below)."""
-    wanted = set(topics) if topics is not None else None
     out: dict[str, dict[int, object]] = {}
-    for topic, _type, _t, m in read_bag(bag_dir):
-        if wanted is not None and topic not in wanted:
-            continue
+    for topic, _type, _t, m in read_bag(bag_dir, topics=topics):
         rows = out.setdefault(topic, {})
         if topic in ("/sim/ground_truth", "/odom"):
             rows[_ns(m.header.stamp)] = (_odom_state(m), list(m.twist.covariance), list(m.pose.covariance))
@@ -60,10 +57,19 @@ def bag_arrays(bag_dir: Path | str, topics: Iterable[str] | None = None) -> dict
     return out
 
 
-def record_from_bag(bag_dir: Path | str, config: FlightConfig) -> FlightRecord:
-    """The FlightRecord of a graph run (steps where every per-step topic is present)."""
-    topics = ("/sim/ground_truth", "/odom", "/cmd", "/reference", "/controller/diagnostics")
-    data = bag_arrays(bag_dir, (*topics, "/sim/applied_wrench"))
+RECORD_TOPICS = ("/sim/ground_truth", "/odom", "/cmd", "/reference", "/controller/diagnostics")
+
+
+def record_from_bag(bag_dir: Path | str, config: FlightConfig,
+                    data: dict[str, dict[int, object]] | None = None) -> FlightRecord:
+    """The FlightRecord of a graph run (steps where every per-step topic is present).
+
+    ``data``: what :func:`bag_arrays` already read of RECORD_TOPICS and /sim/applied_wrench (the bag
+    is then not read again).
+    """
+    topics = RECORD_TOPICS
+    if data is None:
+        data = bag_arrays(bag_dir, (*topics, "/sim/applied_wrench"))
     stamps = sorted(set.intersection(*(set(data.get(t, {})) for t in topics)))
     applied = data.get("/sim/applied_wrench", {})
     nan4 = [np.nan] * 4

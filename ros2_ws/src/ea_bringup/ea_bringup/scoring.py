@@ -176,7 +176,7 @@ def _events(bag_dir: Path) -> tuple[str, list[dict[str, Any]]]:
     """
     final = None
     changes = []
-    for topic, _type, _t, m in read_bag(bag_dir):
+    for topic, _type, _t, m in read_bag(bag_dir, topics=("/sim/step", "/parameter_events")):
         if topic == "/sim/step":
             final = m
         elif topic == "/parameter_events":
@@ -188,14 +188,18 @@ def _events(bag_dir: Path) -> tuple[str, list[dict[str, Any]]]:
     return reason, changes
 
 
-def score_bag(bag_path: Path | str, skip_s: float = 0.0) -> dict[str, Any]:
-    """The score dict of one run (see the module doc); raises ScoreError for a path that is not a bag."""
+def score_bag(bag_path: Path | str, skip_s: float = 0.0, data: dict[str, dict[int, Any]] | None = None
+              ) -> dict[str, Any]:
+    """The score dict of one run (see the module doc); raises ScoreError for a path that is not a bag.
+
+    ``data``: the bag's per-step topics as already read by ``graph_record.bag_arrays`` (saves a read).
+    """
     bag_dir = resolve_bag_dir(bag_path)
     if not bag_is_complete(bag_dir):
         raise ScoreError(f"{bag_dir}: the bag is incomplete (its recorder did not close it: no MCAP summary); "
                          f"make it whole first with: ./scripts/repair.py {bag_path}")
     config, overrides = config_from_bag(bag_dir)
-    record = record_from_bag(bag_dir, config)
+    record = record_from_bag(bag_dir, config, data)
     if len(record.time) == 0:
         raise ScoreError(f"{bag_path}: bag holds no complete control step")
     record.stopped_reason, parameter_events = _events(bag_dir)

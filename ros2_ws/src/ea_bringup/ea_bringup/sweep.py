@@ -71,11 +71,11 @@ def plan(
 
 def score_run(run_dir: Path) -> dict:
     """Score the bag of a finished flight and add estimator consistency (marginal NEES)."""
-    from ea_bringup.graph_record import bag_arrays
+    from ea_bringup.graph_record import RECORD_TOPICS, bag_arrays
     from ea_bringup.scoring import score_bag
 
-    score = score_bag(run_dir)
-    data = bag_arrays(run_dir / "bag", ("/sim/ground_truth", "/odom"))
+    data = bag_arrays(run_dir / "bag", (*RECORD_TOPICS, "/sim/applied_wrench"))
+    score = score_bag(run_dir, data=data)
     stamps = sorted(set(data.get("/sim/ground_truth", {})) & set(data.get("/odom", {})))
     if stamps:
         x_true = np.array([data["/sim/ground_truth"][s][0] for s in stamps])
@@ -87,30 +87,47 @@ def score_run(run_dir: Path) -> dict:
     return score
 
 
-def run_job(job: Job, out_root: Path, domain_id: int) -> dict:
-    """Fly one job (resuming: a complete run is read back, an incomplete one is flown again)."""
+def _score_in_subprocess(job: Job, run_dir: Path, env: dict[str, str]) -> dict:
+    # Scored in a process of its own: in a worker thread it would hold the GIL against the others.
+    scoring = subprocess.run([sys.executable, "-m", "ea_bringup.sweep", "score", str(run_dir)],
+                             capture_output=True, text=True, env=env)
+    if scoring.returncode != 0:
+        raise RuntimeError(f"{job.name}: scoring failed:\n{scoring.stderr[-2000:]}")
+    return json.loads(scoring.stdout)
+
+
+def run_job(job: Job, out_root: Path, domain_id: int, rescore: bool = False) -> dict:
+    """Fly one job (resuming: a complete run is read back, an incomplete one is flown again).
+
+    ``rescore``: a complete run is scored again from its bag (after a change to the scoring code);
+    nothing is flown again.
+    """
     run_dir = out_root / "runs" / job.name
     done = run_dir / "score.json"
+    env = dict(os.environ, EA_BOOTSTRAPPED="1")
     if done.is_file():
         score = json.loads(done.read_text())
         planned = score.get("planned_duration_s", score.get("duration_s", -1.0))
         if math.isclose(planned, job.duration_s, rel_tol=1e-9, abs_tol=1e-6):
+            if rescore:  # keep what only the flight knew (its exit code, what was planned)
+                score = {**score, **_score_in_subprocess(job, run_dir, env)}
+                done.write_text(json.dumps(score, indent=2, default=float))
             return score  # complete, and flown for this job's duration
     if run_dir.exists():
         shutil.rmtree(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, EA_BOOTSTRAPPED="1")
     completed = subprocess.run(job.run_args(run_dir, domain_id), capture_output=True, text=True, env=env)
     if completed.returncode not in (0, 1) or not (run_dir / "bag" / "metadata.yaml").is_file():
         raise RuntimeError(f"{job.name}: run.py exited {completed.returncode}:\n{completed.stderr[-2000:]}")
-    score = {**asdict(job), "name": job.name, **score_run(run_dir), "run_exit_code": completed.returncode,
+    score = {**asdict(job), "name": job.name, **_score_in_subprocess(job, run_dir, env),
+             "run_exit_code": completed.returncode,
              "planned_duration_s": job.duration_s}  # a run that stopped early (diverged) is complete too
     done.write_text(json.dumps(score, indent=2, default=float))
     return score
 
 
 def execute(jobs: Sequence[Job], out_root: Path, workers: int, domain_base: int,
-            progress: Callable[[int, int, float, Job], None] | None = None) -> list[dict]:
+            progress: Callable[[int, int, float, Job], None] | None = None, rescore: bool = False) -> list[dict]:
     """Run ``jobs`` on ``workers`` parallel slots, each with its own ROS domain id."""
     domains: queue.Queue[int] = queue.Queue()
     for slot in range(workers):
@@ -133,7 +150,7 @@ def execute(jobs: Sequence[Job], out_root: Path, workers: int, domain_base: int,
             domain = domains.get()
             started = time.monotonic()
             try:
-                result = run_job(job, out_root, domain)
+                result = run_job(job, out_root, domain, rescore)
             except Exception as err:
                 with lock:
                     errors.append(str(err))
@@ -224,3 +241,16 @@ def nees_table(rows: Sequence[dict]) -> list[dict]:
                     "pose_in_band": float(np.mean([r["nees_pose_in_band"] for r in group])),
                     "twist_in_band": float(np.mean([r["nees_twist_in_band"] for r in group]))})
     return out
+
+
+def main(argv: list[str]) -> int:
+    """``python -m ea_bringup.sweep score RUN_DIR``: print the run's score as JSON (what run_job stores)."""
+    if len(argv) != 2 or argv[0] != "score":
+        print("usage: python -m ea_bringup.sweep score RUN_DIR", file=sys.stderr)
+        return 2
+    json.dump(score_run(Path(argv[1])), sys.stdout, default=float)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

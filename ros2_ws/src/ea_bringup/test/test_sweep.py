@@ -11,13 +11,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[4]
 
 
-def run_sweep(out: Path, page: Path) -> subprocess.CompletedProcess:
+def run_sweep(out: Path, page: Path, *extra: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, EA_BOOTSTRAPPED="1")
     return subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "sweep.py"), "--periods", "10", "--presets", "paper_text",
          "--seeds", "1", "--cycles", "0.04", "--awareness", "8", "--awareness-duration", "0.3",
          "--jobs", "2", "--domain-base", "200",
-         "--out", str(out), "--page", str(page)],
+         "--out", str(out), "--page", str(page), *extra],
         capture_output=True, text=True, env=env, timeout=300)
 
 
@@ -49,3 +49,10 @@ def test_tiny_sweep_end_to_end_and_resume(tmp_path: Path) -> None:
     victim.unlink()
     third = run_sweep(out, page)
     assert third.returncode == 0 and victim.is_file()
+    # --rescore: every run is scored again from its bag (nothing flown), with the same result
+    before = {p: p.read_text() for p in out.rglob("score.json")}
+    written = {p: p.stat().st_mtime_ns for p in before}
+    fourth = run_sweep(out, page, "--rescore")
+    assert fourth.returncode == 0, fourth.stderr[-3000:]
+    assert {p: p.read_text() for p in out.rglob("score.json")} == before
+    assert all(p.stat().st_mtime_ns > written[p] for p in before)  # rewritten, not merely read back
