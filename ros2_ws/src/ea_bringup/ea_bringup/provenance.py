@@ -8,13 +8,19 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[4]
 
 
+# What the generators themselves write: a regenerated page must not mark its own revision modified.
+GENERATED_PATHS = ("results", "docs")
+
+
 def git_revision() -> str:
-    """HEAD of the project's checkout, with ' (modified)' when tracked files differ from it."""
+    """HEAD of the project's checkout, with ' (modified)' when tracked source files differ from it
+    (generated results and pages under GENERATED_PATHS do not count)."""
     def git(*args: str) -> str:
         return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout.strip()
 
     head = git("rev-parse", "HEAD") or "unknown"
-    dirty = git("status", "--porcelain", "--untracked-files=no")
+    dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                *(f":(exclude){path}" for path in GENERATED_PATHS))
     return head + (" (modified)" if dirty else "")
 
 

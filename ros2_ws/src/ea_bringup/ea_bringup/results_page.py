@@ -223,7 +223,10 @@ def statements(aggregates: Sequence[dict]) -> list[str]:
             claim = ""
             if key in paper and (entry["period_s"], "ea") in paper:
                 b, e = paper[key][PAPER_COLUMNS[metric]], paper[(entry["period_s"], "ea")][PAPER_COLUMNS[metric]]
-                claim = f"; the paper reports {100 * (b - e) / b:+.1f} %"
+                reported = 100 * (b - e) / b
+                inside = low <= reported <= high
+                claim = (f"; the paper reports {reported:+.1f} %, "
+                         + ("inside our interval: consistent" if inside else "outside our interval: not reproduced"))
             verdict = ("EA better" if low > 0 else "EA worse" if high < 0 else "no significant difference")
             lines.append(f"* {entry['preset']}, T = {entry['period_s']:g} s ({entry['mean_speed_mps']:.2f} m/s mean), "
                          f"{COLUMN_TITLES[metric][0]}: {verdict} — improvement {mean:+.2f} % "
