@@ -27,9 +27,10 @@ from _env import ROOT, ensure_environment
 
 ensure_environment()
 
-# Sized from measured throughput on this 2-core machine (two graphs at once: ~4.2 s wall per simulated
-# second in total, plus ~12 s of start-up and scoring per flight): 5 seeds x a quarter cycle of each
-# period, both presets and modes, plus the awareness flights ≈ 690 s simulated ≈ 55 min.
+# Sized from measured throughput on this 2-core machine: 5 seeds x a quarter cycle of each period,
+# both presets and modes, plus the awareness flights = 112 flights, 702 s simulated. Measured
+# (2026-12-12, f62fd07): flying took 56 min of wall with 2 jobs; scoring, now topic-filtered and in
+# its own processes, 4.6 min for all 112 bags (--rescore). The old in-thread scorer made it 76 min.
 DEFAULT_SEEDS = 5
 DEFAULT_CYCLES = 0.25
 
