@@ -145,7 +145,7 @@ def plot_inputs(flights: Sequence[LabelledFlight], path: Path) -> Path:
 def _input_limits(vehicle: VehicleParams) -> list[tuple[float, float]]:
     """Thrust range [0, 4 T_max]; torque range at hover thrust with the other torques zero."""
     hover = vehicle.hover_thrust
-    out = [(0.0, 4.0 * vehicle.max_rotor_thrust)]
+    out = [(0.0, vehicle.max_collective_thrust)]
     for axis in (1, 2, 3):
         unit = np.zeros(4)
         unit[axis] = 1.0

@@ -142,7 +142,7 @@ def maneuver_demand(config, duration_s: float, dt: float = 1e-3) -> dict[str, fl
                for k in range(round(duration_s / dt) + 1))
     fraction = (config.controller.flatness.max_thrust_fraction
                 if config.controller.virtual_input == "flatness" else 1.0)
-    budget = fraction * 4.0 * vehicle.max_rotor_thrust
+    budget = fraction * vehicle.max_collective_thrust
     sideways = limit_thrust_vector(np.array([1e9, 0.0, vehicle.hover_thrust]), budget)
     return {"peak_demand_mps2": peak, "available_mps2": float(sideways[0]) / vehicle.mass}
 

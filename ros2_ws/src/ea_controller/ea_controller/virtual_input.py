@@ -140,7 +140,7 @@ def virtual_input_flatness(
         + np.asarray(cfg.velocity_gain) * (ref.velocity - rotation @ velocity_body)
     )
     f_des = params.mass * (a_des - params.gravity_world)
-    limited = limit_thrust_vector(f_des, cfg.max_thrust_fraction * 4.0 * params.max_rotor_thrust)
+    limited = limit_thrust_vector(f_des, cfg.max_thrust_fraction * params.max_collective_thrust)
     if limited is not f_des:  # saturated: demand only what the rotors can give
         f_des = limited
         a_des = f_des / params.mass + params.gravity_world

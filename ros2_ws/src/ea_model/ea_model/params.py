@@ -84,6 +84,11 @@ class VehicleParams:
         return self.thrust_constant * self.max_rotor_speed**2
 
     @cached_property
+    def max_collective_thrust(self) -> float:
+        """All four rotors at Omega_max: 4 k_T Omega_max^2 [N]."""
+        return 4.0 * self.max_rotor_thrust
+
+    @cached_property
     def hover_thrust(self) -> float:
         """Collective thrust m g that holds hover [N]."""
         return self.mass * self.gravity
