@@ -47,6 +47,12 @@ def paired_difference_interval(first: Sequence[float], second: Sequence[float], 
     return mean_interval(b - a, confidence)
 
 
+def relative_improvements(baseline: Sequence[float], ea: Sequence[float]) -> np.ndarray:
+    """Per-seed relative improvement of EA over baseline in percent, 100 (b − e) / b (positive = EA better)."""
+    b, e = np.asarray(baseline, dtype=float), np.asarray(ea, dtype=float)
+    return 100.0 * (b - e) / b
+
+
 def relative_improvement_interval(
     baseline: Sequence[float], ea: Sequence[float], confidence: float = 0.95
 ) -> Interval:
@@ -54,8 +60,7 @@ def relative_improvement_interval(
 
     Positive means EA has the lower error, as in the paper's yellow rows of Table t:err_1.
     """
-    b, e = np.asarray(baseline, dtype=float), np.asarray(ea, dtype=float)
-    return mean_interval(100.0 * (b - e) / b, confidence)
+    return mean_interval(relative_improvements(baseline, ea), confidence)
 
 
 def paired_t_power(effect_size: float, n: int, alpha: float = 0.05) -> float:

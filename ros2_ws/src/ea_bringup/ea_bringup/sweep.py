@@ -24,7 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from ea_bringup.consistency import block_nees, summarize_consistency
-from ea_bringup.statistics import mean_interval, minimum_detectable_effect, relative_improvement_interval
+from ea_bringup.statistics import (
+    mean_interval,
+    minimum_detectable_effect,
+    relative_improvement_interval,
+    relative_improvements,
+)
 
 ROOT = Path(__file__).resolve().parents[4]
 PAPER_PERIODS = (46.3, 30.0, 20.0, 15.0, 10.0)
@@ -213,15 +218,16 @@ def aggregate(rows: Sequence[dict]) -> list[dict]:
             paired = [(b, e) for b in by_mode["baseline"] for e in by_mode["ea"] if b["seed"] == e["seed"]]
             for metric in METRICS:
                 if paired:
-                    ci = relative_improvement_interval([b[metric] for b, _ in paired], [e[metric] for _, e in paired])
+                    baseline, ea = [b[metric] for b, _ in paired], [e[metric] for _, e in paired]
+                    ci = relative_improvement_interval(baseline, ea)
                     entry[f"improvement_{metric}_pct"] = ci.mean
                     entry[f"improvement_{metric}_low"] = ci.low
                     entry[f"improvement_{metric}_high"] = ci.high
                     entry["paired_n"] = ci.n
                     # Smallest true improvement (in %) these seeds detect with 80 % power, given the observed
                     # seed-to-seed spread of the paired improvements.
-                    per_seed = [100.0 * (b[metric] - e[metric]) / b[metric] for b, e in paired]
-                    spread = float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else math.nan
+                    per_seed = relative_improvements(baseline, ea)
+                    spread = float(np.std(per_seed, ddof=1)) if per_seed.size > 1 else math.nan
                     entry[f"detectable_{metric}_pct"] = minimum_detectable_effect(ci.n) * spread
             out.append(entry)
     return out
