@@ -149,7 +149,7 @@ def preset_directories() -> list[Path]:
             share = Path(get_package_share_directory("ea_bringup")) / "config"
             if share.is_dir() and any(share.glob("*.yaml")):
                 found.append(share)
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError):  # OSError: no AMENT_PREFIX_PATH (a plain interpreter)
             pass
     except ImportError:
         pass

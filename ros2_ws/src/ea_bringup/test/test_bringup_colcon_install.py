@@ -21,8 +21,9 @@ A second test imports every module of each package with only that package and it
 layout keeps one site-packages per package). A third checks statically (ast) that each package.xml
 declares the package's imports under rosdep keys.
 
-The numba kernels compile once into a temporary cache (numba keys its cache by source path, so the
-project's warm cache does not apply to the install's copies); that takes about a minute.
+The kernels run uncompiled here (``NUMBA_DISABLE_JIT=1``): numba keys its cache by source path, so the
+project's warm cache does not apply to the install's copies and compiling them took 90 s of the test's
+120 s; the 1 s flight in plain Python takes a few seconds. Compiled-kernel flights are every other test's job.
 """
 
 from __future__ import annotations
@@ -223,6 +224,10 @@ def _base_environment(base: Path) -> dict[str, str]:
         ROS_DOMAIN_ID=str(DOMAIN_ID),
         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
         EA_NUMBA_CACHE_DIR=str(base / "numba_cache"),
+        # numba keys its cache by the source file's path, so the install's copies would be compiled again
+        # (~90 s of this test's 120 s): here the kernels run as the plain Python they are written in, which is
+        # what this test is about (where modules come from), not speed. Everything else still imports numba.
+        NUMBA_DISABLE_JIT="1",
         PYTHONDONTWRITEBYTECODE="1",
     )
     return env

@@ -150,7 +150,10 @@ class VehicleParams:
 
     @cached_property
     def max_collective_thrust(self) -> float:
-        """All four rotors at Omega_max: 4 k_T Omega_max^2 [N]."""
+        """The most collective thrust the actuators deliver [N]: all four rotors at Omega_max, 4 k_T Omega_max^2
+        (``saturation: rotor``), or the top of ``box_thrust_range`` (``wrench_box``, the public code's u_sat.m)."""
+        if self.saturation == Saturation.WRENCH_BOX:
+            return float(self.box_thrust_range[1])
         return 4.0 * self.max_rotor_thrust
 
     @cached_property

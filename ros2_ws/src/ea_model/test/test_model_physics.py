@@ -285,6 +285,16 @@ def test_wrench_box_clips_each_component_on_its_own() -> None:
         VehicleParams(box_thrust_range=(2.0, 1.0))
 
 
+@pytest.mark.parametrize("saturation", [Saturation.ROTOR, Saturation.WRENCH_BOX])
+def test_max_collective_thrust_is_what_saturation_delivers(saturation: Saturation) -> None:
+    """The thrust limit the feasibility check and the pages use is the one the saturation really delivers."""
+    params = VehicleParams(saturation=saturation, box_thrust_range=(0.5, 19.0))
+    delivered = saturate_wrench(np.array([1e3, 0.0, 0.0, 0.0]), params)[0]
+    assert delivered == pytest.approx(params.max_collective_thrust, rel=1e-12)
+    expected = 19.0 if saturation == Saturation.WRENCH_BOX else 4 * params.thrust_constant * params.max_rotor_speed**2
+    assert params.max_collective_thrust == pytest.approx(expected, rel=1e-12)
+
+
 def test_presets_load_and_validate() -> None:
     for preset in ("paper_text", "paper_code"):
         flat = load_params_file(CONFIG_DIR / f"{preset}.yaml")

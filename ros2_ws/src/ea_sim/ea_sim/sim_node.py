@@ -100,22 +100,27 @@ class SimNode(FlightNode):
 
     # ------------------------------------------------------------------ inputs
 
-    def _accept(self, topic: str, k: int, buffer: dict[int, Any], ahead: int, current: int | None = None) -> bool:
+    def _accept(self, topic: str, k: int, buffer: dict[int, Any], current: int | None = None) -> bool:
+        """Admit a valid input of step k (buffered by stamp, any step of the flight ahead of ``current``)."""
         return self.guard.admit(topic, k, self.step_now if current is None else current, buffer.__contains__,
-                                ahead if not self.real_time else self.steps)
+                                self.steps)
 
     def _on_cmd(self, k: int, values: np.ndarray) -> None:
-        # real time: a command arrives after its step; any one newer than the command held is taken
-        if self._accept(CMD.name, k, self.cmds, 0, self.newest_cmd + 1 if self.real_time else None):
+        # real time: a command arrives after its step; any one newer than the command held is taken.
+        # lockstep: it may come early (see _on_odom)
+        if self._accept(CMD.name, k, self.cmds, self.newest_cmd + 1 if self.real_time else None):
             self.cmds[k] = np.array([values[2], values[3], values[4], values[5]])
             self.cmd_arrival[k] = time.monotonic()
 
     def _on_odom(self, k: int, values: np.ndarray) -> None:
-        if self._accept(ODOM.name, k, self.odom_position, 0, 0 if self.real_time else None):
+        # lockstep: while no sample is on time (a delayed sensor) the estimator needs only the commands to
+        # predict, so estimator and controller may run several steps ahead of this node: odom and cmd of
+        # later steps are buffered by stamp, not dropped (a flaky timeout under load before)
+        if self._accept(ODOM.name, k, self.odom_position, 0 if self.real_time else None):
             self.odom_position[k] = values[0:3].copy()
 
     def _on_reference(self, k: int, values: np.ndarray) -> None:
-        if self._accept(REFERENCE.name, k, self.reference_position, self.steps, 0 if self.real_time else None):
+        if self._accept(REFERENCE.name, k, self.reference_position, 0 if self.real_time else None):
             self.reference_position[k] = values[0:3].copy()
 
     # ------------------------------------------------------------------ outputs
