@@ -55,9 +55,18 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _fly_and_kill(out: Path, victim: str, after_s: float, domain_id: int) -> tuple[subprocess.CompletedProcess,
-                                                                                    dict[str, int]]:
-    """run.py --duration 30; SIGKILL ``victim`` ``after_s`` after the sim logged 'all subscribers matched'."""
+def _steps_flown(progress: Path) -> int:
+    """The sim's progress file ('step steps wall_s late max_lag_s', rewritten once per wall second)."""
+    try:
+        return int(progress.read_text().split()[0])
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
+def _fly_and_kill(out: Path, victim: str, after_steps: int, domain_id: int) -> tuple[subprocess.CompletedProcess,
+                                                                                      dict[str, int]]:
+    """run.py --duration 30; SIGKILL ``victim`` once the sim reports ``after_steps`` steps flown (a step count,
+    not a wall delay: on a loaded machine the first steps wait for every node to load its kernels)."""
     run = subprocess.Popen([sys.executable, str(SCRIPTS / "run.py"), "--duration", "30", "--out", str(out),
                             "--domain-id", str(domain_id)], env=_env(domain_id), stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
@@ -69,7 +78,10 @@ def _fly_and_kill(out: Path, victim: str, after_s: float, domain_id: int) -> tup
             assert time.monotonic() < deadline, "the flight did not start"
             time.sleep(0.05)
         pids = json.loads(pids_file.read_text())
-        time.sleep(after_s)
+        while _steps_flown(out / "progress") < after_steps:
+            assert run.poll() is None, run.communicate()
+            assert time.monotonic() < deadline, f"the flight did not reach step {after_steps}"
+            time.sleep(0.05)
         assert run.poll() is None
         os.kill(pids[victim], signal.SIGKILL)
         stdout, stderr = run.communicate(timeout=120)
@@ -106,7 +118,7 @@ def _check_truncated_counts(counts: dict[str, int], cut: bool = False) -> None:
 
 def test_killed_estimator_stops_run_py_and_leaves_a_scorable_bag(tmp_path):
     out = tmp_path / "run"
-    result, pids = _fly_and_kill(out, "estimator", 2.0, 230)
+    result, pids = _fly_and_kill(out, "estimator", 1000, 230)
     assert result.returncode == 1, result.stderr
     assert "node estimator (ea_estimator.estimator_node) exited with code -9" in result.stderr
     assert not [n for n, pid in pids.items() if _alive(pid)]
@@ -129,7 +141,7 @@ def test_killed_estimator_stops_run_py_and_leaves_a_scorable_bag(tmp_path):
 
 def test_killed_recorder_then_repair_and_score(tmp_path):
     out = tmp_path / "run"
-    result, pids = _fly_and_kill(out, "recorder", 3.0, 231)
+    result, pids = _fly_and_kill(out, "recorder", 2000, 231)
     assert result.returncode == 1
     assert "node recorder (ea_bringup.recorder_node) exited with code -9" in result.stderr
     assert "INCOMPLETE" in result.stderr and "repair.py" in result.stderr
