@@ -366,8 +366,13 @@ def test_flight_from_the_install_tree_alone(colcon_install: Install, tmp_path: P
     outside = {(_role(log["argv"]), name, path) for log in logs  # type: ignore[arg-type]
                for name, path in log["modules"].items() if not _under(path, inst.install)}  # type: ignore[attr-defined]
     assert not outside, f"ea_* modules imported from outside {inst.install}: {sorted(outside)}"
+    deps = _workspace_deps(extra=True)
     for module in NODE_MODULES:
         assert module in roles[module]["modules"], module  # type: ignore[operator]
+        # at run time too, a node imports only its package's declared (package.xml) workspace closure
+        package = module.partition(".")[0]
+        used = {name.partition(".")[0] for name in roles[module]["modules"]}  # type: ignore[attr-defined]
+        assert used <= _workspace_closure(package, deps), (module, sorted(used - _workspace_closure(package, deps)))
 
     from ea_model.jit import kernel_source_hash  # of the source tree (this interpreter's editable install)
 

@@ -47,11 +47,20 @@ KERNEL_MODULES = (
 
 
 def _source_path(module: str) -> Path | None:
+    """The file of ``package.module`` found without importing the package (find_spec of a submodule would
+    import its parent: every node would import ea_analysis only to hash one file)."""
+    package, _, name = module.partition(".")
     try:
-        found = importlib.util.find_spec(module)
+        found = importlib.util.find_spec(package)
     except (ImportError, ValueError):
         return None
-    return Path(found.origin) if found is not None and found.origin else None
+    if found is None or not found.submodule_search_locations:
+        return None
+    for location in found.submodule_search_locations:
+        path = Path(location) / f"{name}.py"
+        if path.is_file():
+            return path
+    return None
 
 
 def kernel_source_hash() -> str:
