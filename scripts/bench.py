@@ -222,6 +222,58 @@ def real_time_figures(duration_s: float, domain_id: int) -> dict:
             "stderr_tail": done.stderr[-400:] if done.returncode else ""}
 
 
+def speed_table(result: dict, command: str) -> str:
+    """The README's speed table from one bench run: each figure beside the issue's goal, ratios of the same run."""
+    from ea_bag.provenance import stamp
+
+    def load_text(values: list[float] | None) -> str:
+        return "n/a" if not values else " / ".join(f"{v:.2f}" for v in values)
+
+    rows = [("figure", "goal", "this run")]
+    core = result.get("core", {})
+    if "core_over_rotorpy" in result:
+        rows.append(("ROS-free closed loop (dt = 1 ms, EKF in the loop) / RotorPy 3.0.0 Multirotor + SE3Control",
+                     "≥ 20×", f"**{result['core_over_rotorpy']}×** ({core['steps_per_s']:,.0f} vs "
+                     f"{result['rotorpy_steps_per_s']:,.0f} steps/s; per step: plant + sensors "
+                     f"{core['plant_and_sensors_us']} µs, EKF {core['ekf_us']} µs, "
+                     f"reference {core['reference_us']} µs, controller {core['controller_us']} µs)"))
+    graph = result.get("graph")
+    if graph:
+        rows.append(("lockstep graph step time / floor (bench floor mode, alternate flights)", "≤ 1.5×",
+                     f"**{graph['graph_over_floor']}×** ({min(graph['graph_us_per_step']):,.0f}–"
+                     f"{max(graph['graph_us_per_step']):,.0f} vs {min(graph['floor_us_per_step']):,.0f}–"
+                     f"{max(graph['floor_us_per_step']):,.0f} µs per step, {graph['flights_each']} × "
+                     f"{graph['simulated_s_each']:g} s each; bag {graph['bag_mb_per_simulated_minute']} MB per "
+                     "simulated minute)"))
+    real_time = result.get("real_time")
+    if real_time:
+        late = real_time.get("late_fraction")
+        lag = real_time.get("max_lag_s")
+        rows.append((f"`{real_time['command']}`", "≤ 0.1 % late, none later than one control period, exit 0",
+                     f"**{real_time['late_steps']} of {real_time['control_steps']} late"
+                     f" ({100 * late:.2f} %)**, largest lag {1e3 * lag:.1f} ms (control period "
+                     f"{1e3 * real_time['control_period_s']:.0f} ms), exit {real_time['exit_code']}, "
+                     f"{real_time['wall_s']:.1f} s wall; load before {load_text(result.get('load_before_real_time'))}"
+                     if late is not None and lag is not None else f"exit {real_time['exit_code']}"))
+    scoring = result.get("scoring")
+    if scoring:
+        rows.append(("score a 20 s recording", "≤ 2 s", f"**{scoring['score_graph_20s_s']} s** (graph bag), "
+                     f"{scoring['score_core_20s_s']} s (core record)"))
+    main_command = result.get("main_command")
+    if main_command:
+        rows.append((f"README main command `{main_command['command']}` after set-up (20 s flight, scored)", "≤ 45 s",
+                     f"**{main_command['wall_s']:.1f} s** (exit {main_command['exit_code']}; "
+                     f"{main_command['wall_over_simulated']} s wall per simulated s)"))
+    lines = [stamp(command), "",
+             f"Machine: {result['cpus']} CPUs ({result['machine']}), Python {result['python']}, "
+             f"numpy {result['numpy']}; "
+             f"load average (1/5/15 min) before {load_text(result.get('load_before'))}, after "
+             f"{load_text(result.get('load_after'))}.", ""]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows[:1]] + ["|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows[1:]]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", default="paper_text")
@@ -236,6 +288,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--real-time-s", type=float, default=0.0, metavar="S",
                         help="also fly S simulated seconds in real time at the sustainable setting (0 = skip)")
     parser.add_argument("--domain-id", type=int, default=95)
+    parser.add_argument("--markdown", default=None, metavar="PATH",
+                        help="also write the figures as a Markdown table (stamped with command and revision)")
     args = parser.parse_args(argv)
 
     import numpy as np
@@ -261,6 +315,9 @@ def main(argv: list[str]) -> int:
         result["real_time"] = real_time_figures(args.real_time_s, args.domain_id + 30)
     result["load_after"] = load()
     print(json.dumps(result, indent=2))
+    if args.markdown:
+        command = " ".join(["./scripts/bench.py", *argv])
+        Path(args.markdown).write_text(speed_table(result, command))
     return 0
 
 

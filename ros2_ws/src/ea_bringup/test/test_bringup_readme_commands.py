@@ -50,6 +50,8 @@ README_COMMANDS: dict[str, str | None] = {
     "./scripts/study.py": "./scripts/study.py --dry-run --out {tmp}/indi --page {tmp}/indi.md",
     "./scripts/freq.py": "./scripts/freq.py --velocities 2 --presets paper_text --laws lqr --out {tmp}/freq",
     "./scripts/bench.py": "./scripts/bench.py --steps 200 --graph-repeats 0 --no-scoring --no-main-command",
+    "./scripts/bench.py --rotorpy-python PATH --real-time-s 60 --markdown docs/speed.md":
+        "./scripts/bench.py --steps 200 --graph-repeats 0 --no-scoring --no-main-command --markdown {tmp}/speed.md",
 }
 #: Run before the table: recordings the mapped commands read besides the README's own flight.
 PREPARE = ("./scripts/run.py --backend core --duration 0.2 --out {tmp}/core_run",)
