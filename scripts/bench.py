@@ -229,7 +229,7 @@ def speed_table(result: dict, command: str) -> str:
     def load_text(values: list[float] | None) -> str:
         return "n/a" if not values else " / ".join(f"{v:.2f}" for v in values)
 
-    rows = [("figure", "goal", "this run")]
+    rows: list[tuple[str, str, str]] = []
     core = result.get("core", {})
     if "core_over_rotorpy" in result:
         rows.append(("ROS-free closed loop (dt = 1 ms, EKF in the loop) / RotorPy 3.0.0 Multirotor + SE3Control",
@@ -269,8 +269,7 @@ def speed_table(result: dict, command: str) -> str:
              f"numpy {result['numpy']}; "
              f"load average (1/5/15 min) before {load_text(result.get('load_before'))}, after "
              f"{load_text(result.get('load_after'))}.", ""]
-    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows[:1]] + ["|---|---|---|"]
-    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows[1:]]
+    lines += ["| figure | goal | this run |", "|---|---|---|", *(f"| {a} | {b} | {c} |" for a, b, c in rows)]
     return "\n".join(lines) + "\n"
 
 

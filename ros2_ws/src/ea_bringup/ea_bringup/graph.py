@@ -177,7 +177,8 @@ def default_out_dir(label: str, root: Path | None = None) -> Path:
     return base / f"{_dt.datetime.now().strftime('%Y%m%d_%H%M%S')}_{label}"
 
 
-def _read_progress(path: Path) -> tuple[int, int, float, int, float] | None:
+def read_progress(path: Path) -> tuple[int, int, float, int, float] | None:
+    """The sim's progress file (``EA_PROGRESS_FILE``): (step, steps, wall_s, late, max_lag_s), None before the first."""
     try:
         step, steps, wall, late, lag = path.read_text().split()
         return int(step), int(steps), float(wall), int(late), float(lag)
@@ -277,7 +278,7 @@ def run_graph(
                                  running[0], None)
             if progress is not None and now >= next_report:
                 next_report = now + 1.0
-                state = _read_progress(progress_file)
+                state = read_progress(progress_file)
                 if state is not None:
                     progress(*state)
             time.sleep(0.02)

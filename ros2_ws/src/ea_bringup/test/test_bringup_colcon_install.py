@@ -372,7 +372,8 @@ def test_flight_from_the_install_tree_alone(colcon_install: Install, tmp_path: P
         # at run time too, a node imports only its package's declared (package.xml) workspace closure
         package = module.partition(".")[0]
         used = {name.partition(".")[0] for name in roles[module]["modules"]}  # type: ignore[attr-defined]
-        assert used <= _workspace_closure(package, deps), (module, sorted(used - _workspace_closure(package, deps)))
+        declared = _workspace_closure(package, deps)
+        assert used <= declared, (module, sorted(used - declared))
 
     from ea_model.jit import kernel_source_hash  # of the source tree (this interpreter's editable install)
 

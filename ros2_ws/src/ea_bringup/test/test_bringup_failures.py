@@ -25,7 +25,7 @@ from ea_analysis.scoring import score_recording
 from ea_bag import bag_is_complete, read_bag, topic_message_counts
 from ea_bringup.flight import fly
 from ea_bringup.flight_config import flight_config
-from ea_bringup.graph import run_graph
+from ea_bringup.graph import read_progress, run_graph
 from ea_reference.reference_node import LOOKAHEAD
 
 SCRIPTS = Path(__file__).resolve().parents[4] / "scripts"
@@ -55,18 +55,10 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _steps_flown(progress: Path) -> int:
-    """The sim's progress file ('step steps wall_s late max_lag_s', rewritten once per wall second)."""
-    try:
-        return int(progress.read_text().split()[0])
-    except (OSError, IndexError, ValueError):
-        return 0
-
-
 def _fly_and_kill(out: Path, victim: str, after_steps: int, domain_id: int) -> tuple[subprocess.CompletedProcess,
                                                                                       dict[str, int]]:
-    """run.py --duration 30; SIGKILL ``victim`` once the sim reports ``after_steps`` steps flown (a step count,
-    not a wall delay: on a loaded machine the first steps wait for every node to load its kernels)."""
+    """run.py --duration 30; SIGKILL ``victim`` once the sim's progress file reports ``after_steps`` steps flown
+    (a step count, not a wall delay: on a loaded machine the first steps wait for every node to load its kernels)."""
     run = subprocess.Popen([sys.executable, str(SCRIPTS / "run.py"), "--duration", "30", "--out", str(out),
                             "--domain-id", str(domain_id)], env=_env(domain_id), stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
@@ -78,7 +70,7 @@ def _fly_and_kill(out: Path, victim: str, after_steps: int, domain_id: int) -> t
             assert time.monotonic() < deadline, "the flight did not start"
             time.sleep(0.05)
         pids = json.loads(pids_file.read_text())
-        while _steps_flown(out / "progress") < after_steps:
+        while ((read_progress(out / "progress") or (0,))[0]) < after_steps:
             assert run.poll() is None, run.communicate()
             assert time.monotonic() < deadline, f"the flight did not reach step {after_steps}"
             time.sleep(0.05)
