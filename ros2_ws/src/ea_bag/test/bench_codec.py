@@ -1,6 +1,6 @@
 """Benchmark (not a test): fixed-layout CDR codecs vs rclpy message objects, Odometry, µs per message.
 
-    cd /work/main && source scripts/env.sh && python ros2_ws/src/ea_bag/test/bench_codec.py
+    source scripts/env.sh && python ros2_ws/src/ea_bag/test/bench_codec.py    # from the repository root
 
 Prints one JSON object: the best of ``--repeat`` runs of each variant, in µs per message, and ratios
 against (a) for encoding and (d) for decoding, plus the machine load (``os.getloadavg``) so figures

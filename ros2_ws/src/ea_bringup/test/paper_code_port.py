@@ -3,8 +3,8 @@
 Source read: GitHub ``ansfl/Estimation-Aware-Control``, folder ``code/`` (commit f3b69c1c…): ``main.m``,
 ``S_Init.m``, ``S_Solve.m``, ``sys_params.m``, ``S_Cov.m``, ``S_Bryson.m``, ``J_INDI.m``, ``f_x_u.m``,
 ``f_RK.m``, ``f_Trajectory.m``, ``u_INDI.m``, ``u_sat.m``, ``J_x_u.m``, ``Linearize_f_x.m`` and the generated
-``calc_JA_fast.m`` / ``calc_JB_fast.m``. The step-by-step specification, with file/line references and the
-list of quirks, is ``/work/notes/public_code_spec.md``; this module implements exactly that text.
+``calc_JA_fast.m`` / ``calc_JB_fast.m``. The quirks it reproduces (and the two files the repository lacks)
+are listed in the docstrings below and in ``test_paper_code_literal.py``.
 
 The module imports nothing from the project (``ea_*``) and needs numpy only, so it stays an independent
 implementation to check the stack against. It is written from an understanding of the MATLAB files, not

@@ -48,7 +48,7 @@ worst seed). Without noise there is no estimation error and the baseline traject
 instead of 0.2: 5e-5 m; the table inertia 0.0159 … instead of 0.01587 …: 4e-9 m). The noise conversion
 matters: using the rotation-vector draws as Euler increments unconverted gives 29.8 mm RMS.
 
-Not reproducible (documented in the port and /work/notes/public_code_spec.md): MATLAB's randn stream and MKL
+Not reproducible (documented in the port, ``paper_code_port.py``): MATLAB's randn stream and MKL
 rounding; the missing KF_update.m and h_x.m (assumed the standard linear update with C = I).
 """
 
