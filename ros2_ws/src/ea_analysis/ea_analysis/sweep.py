@@ -85,17 +85,34 @@ def plan(
     return sorted(jobs, key=lambda j: (-j.duration_s, j.name))
 
 
+#: Score fields holding a recording's path: a CSV stores them relative to its own directory.
+PATH_FIELDS = ("bag", "recording")
+
+
+def _csv_value(key: str, value: Any, base: Path) -> Any:
+    if isinstance(value, list | dict):
+        return json.dumps(value)
+    if key in PATH_FIELDS and isinstance(value, str) and Path(value).is_absolute():
+        try:
+            return Path(value).resolve().relative_to(base).as_posix()
+        except ValueError:  # elsewhere on the machine: kept as it is
+            return value
+    return value
+
+
 def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
-    """One CSV row per dict (union of keys; lists/dicts as JSON)."""
+    """One CSV row per dict (union of keys; lists/dicts as JSON; recording paths under the CSV's directory
+    relative to it, so a committed CSV names no directory of the machine that made it)."""
     keys: list[str] = []
     for row in rows:
         keys += [k for k in row if k not in keys]
     path.parent.mkdir(parents=True, exist_ok=True)
+    base = path.parent.resolve()
     with open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=keys)
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: json.dumps(v) if isinstance(v, list | dict) else v for k, v in row.items()})
+            writer.writerow({k: _csv_value(k, v, base) for k, v in row.items()})
     return path
 
 

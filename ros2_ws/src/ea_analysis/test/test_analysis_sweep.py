@@ -37,6 +37,8 @@ def test_tiny_sweep_end_to_end_and_resume(tmp_path: Path) -> None:
     assert {r["reference"] for r in rows} == {"lemniscate", "lateral_step"}
     for row in rows:
         assert float(row["duration_s"]) >= 0.3 and float(row["trk_pos_rmse_m"]) >= 0.0
+        # the recording named relative to the CSV (no directory of this machine), and it is there
+        assert not Path(row["recording"]).is_absolute() and (out / row["recording"]).is_file(), row["recording"]
     aggregate = list(csv.DictReader((out / "aggregate.csv").read_text().splitlines()))
     assert len(aggregate) == 1 and aggregate[0]["paired_n"] == "1"
     text = page.read_text()
