@@ -192,9 +192,9 @@ class _LayoutBuilder:
                     else:  # other primitives are fixed at zero (and checked on decode)
                         self._put(bytes(fld.element_size), _CONST, element, "primitive")
                 elif fld.kind == KIND_STRING:
-                    text = self._string_value(path, None if fld.arity == SCALAR else i).encode("utf-8")
+                    text = self._string_value(path, None if fld.arity == SCALAR else i)
                     self._align(4)
-                    self._put(_U32.pack(len(text) + 1) + text + b"\x00", _CONST, element, "string")
+                    self._put(cdr_string(text, f"fixed_fields[{element!r}]"), _CONST, element, "string")
                 elif fld.kind == KIND_MESSAGE and element == self.stamp_field:
                     if fld.base != _TIME_TYPE or [(f.name, f.base) for f in fld.nested] != [
                         ("sec", "int32"),
@@ -520,13 +520,19 @@ DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 _STAMP_AND_LENGTH = struct.Struct("<iII")  # header.stamp sec, nanosec, header.frame_id length
 
 
-def _put_string(out: bytearray, text: str) -> None:
-    """Append a CDR string (u32 length with NUL, bytes, NUL) at the next 4-aligned offset."""
-    out += bytes(-len(out) % 4)
+def cdr_string(text: str, what: str) -> bytes:
+    """A CDR string without alignment: u32 length with NUL, UTF-8 bytes, NUL. ValueError naming ``what`` for a
+    text with a NUL character (a ROS string ends at its first NUL: every reader would cut it there)."""
+    if "\x00" in text:
+        raise ValueError(f"{what} = {text!r}: a ROS string cannot hold a NUL character (readers cut it there)")
     data = text.encode("utf-8")
-    out += _U32.pack(len(data) + 1)
-    out += data
-    out += b"\x00"
+    return _U32.pack(len(data) + 1) + data + b"\x00"
+
+
+def _put_string(out: bytearray, text: str, what: str) -> None:
+    """Append a CDR string at the next 4-aligned offset."""
+    out += bytes(-len(out) % 4)
+    out += cdr_string(text, what)
 
 
 def encode_diagnostics(
@@ -551,18 +557,18 @@ def encode_diagnostics(
         raise ValueError(f"level must be a byte value 0..255 (0 OK, 1 WARN, 2 ERROR, 3 STALE), got {level!r}")
     out = bytearray(_ENCAPSULATION)
     out += _stamp_bytes(stamp_ns)
-    _put_string(out, frame_id)
+    _put_string(out, frame_id, "header.frame_id")
     out += bytes(-len(out) % 4)
     out += _U32.pack(1)  # one status
     out.append(level)
-    _put_string(out, name)
-    _put_string(out, message)
-    _put_string(out, hardware_id)
+    _put_string(out, name, "status.name")
+    _put_string(out, message, "status.message")
+    _put_string(out, hardware_id, "status.hardware_id")
     out += bytes(-len(out) % 4)
     out += _U32.pack(len(pairs))
     for key, value in pairs:
-        _put_string(out, key)
-        _put_string(out, value)
+        _put_string(out, key, "KeyValue key")
+        _put_string(out, value, f"KeyValue {key!r}")
     return bytes(out)
 
 

@@ -78,7 +78,8 @@ def _ns(stamp: object) -> int:
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10**7), st.dictionaries(st.sampled_from(["clock", "imu", "position", "velocity", "cmd",
                                                                "sim/ground_truth"]), st.integers(0, 10**7)),
-       st.text(max_size=40), st.integers(0, 10**6), st.integers(0, 10**6), st.floats(0, 1e3), st.booleans())
+       st.text(alphabet=st.characters(blacklist_characters="\x00"), max_size=40),  # ROS strings hold no NUL
+       st.integers(0, 10**6), st.integers(0, 10**6), st.floats(0, 1e3), st.booleans())
 def test_done_manifest_round_trip(steps: int, counts: dict[str, int], reason: str, late: int, control: int,
                                   lag: float, real_time: bool) -> None:
     manifest = Manifest(steps=steps, counts=counts, reason=reason, late_steps=late, control_steps=control,
@@ -91,6 +92,14 @@ def test_done_manifest_round_trip(steps: int, counts: dict[str, int], reason: st
     assert {k[len("count:"):]: int(v) for k, v in pairs.items() if k.startswith("count:")} == counts
     assert decode_manifest(payload) == manifest
     assert decode_manifest(serialize_message(msg)) == manifest  # rclpy's own bytes decode the same
+
+
+def test_a_reason_with_a_nul_character_is_refused_naming_it() -> None:
+    """A ROS string ends at its first NUL (a reason '\\x00' came back as ''): refused, not cut silently."""
+    manifest = Manifest(steps=3, counts={}, reason="stop\x00here", late_steps=0, control_steps=3, max_lag_s=0.0,
+                        real_time=False)
+    with pytest.raises(ValueError, match=r"KeyValue 'reason' = 'stop\\x00here': a ROS string cannot hold a NUL"):
+        encode_manifest(manifest, DT)
 
 
 def test_manifest_written_by_rclpy_and_non_done_messages() -> None:
