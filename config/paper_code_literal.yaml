@@ -13,13 +13,18 @@
 #   * vehicle.rotational_damping_law: speed_scaled (f_x_u.m 19: M_drag = c_W |v| omega);
 #   * the code's inertia J = diag(0.01587, 0.01405, 0.02790) (sys_params.m 11) and k_T = (m g / 4) / Omega_max^2
 #     = 3.3857e-6 (sys_params.m 15-19; only the rotor limits would use it, and the box replaces them);
-#   * sim.divergence_bound_m: 1e6 (the code's divergence guard never fires).
-# What stays different (documented in docs/results.md and the port test): our filter is a quaternion
+#   * sim.divergence_bound_m: 1e6 (the code's divergence guard never fires);
+#   * reference.construction: paper_code   f_Trajectory.m's reference: roll/pitch from the yaw-frame acceleration
+#     (not ZYX-exact: up to 0.49 deg off the thrust direction at T = 10 s), Euler rates by gradient(., dt);
+#   * estimator.first_update_step: 1   the code's first measurement update is at sample 1 (t = dt);
+#   * estimator.attitude_residual: paper_code_unwrapped_yaw   the code's yaw residual is not wrapped (S_Solve.m 34):
+#     a quirk reproduced, not a recommended filter.
+# What stays different (test_paper_code_literal.py, test_paper_code_as_published.py): our filter is a quaternion
 # error-state EKF with sequential Joseph updates (the code: a linear 12-state Euler-angle KF whose update
-# KF_update.m is not in the repository; a standard K = P (P + V)^-1, P <- (I - K) P is assumed), its attitude
-# residual is wrap-free (the code's yaw innovation is not wrapped), the process and attitude noise act on the
-# body-frame rotation vector (the code adds them to the Euler angles), and the reference attitude is the exact
-# flatness one (the code's roll/pitch split is off by up to 0.49 deg at T = 10 s).
+# KF_update.m is not in the repository; a standard K = P (P + V)^-1, P <- (I - K) P is assumed), and the process
+# and attitude noise act on the body-frame rotation vector (the code adds them to the Euler angles), so the
+# covariances differ: noise-free, EA flies 0.6 um (T = 20 s) and 1.7 mm RMS (five T = 10 s cycles) off the code,
+# the baseline agrees to rounding. What a 2 pi yaw residual does to the other states follows those covariances.
 # Standard ROS 2 params file: every node reads the parameters it declares from the /** section.
 /**:
   ros__parameters:
@@ -54,7 +59,7 @@
       # The true start deviates from the nominal start by N(0, diag(std^2)) (same groups).
       initial_error_std: [0.0, 0.0, 0.0, 0.0]   # truth and estimate start on the reference (S_Init.m 36-39)
       divergence_bound_m: 1.0e+6         # the code's guard never fires (S_Solve.m 45 reads an unwritten column)
-      # Sensor faults, comma-separated KIND:START-END[:ARG] (see ea_sim/faults.py; '' = none):
+      # Sensor faults, comma-separated KIND:START-END[:ARG] (see ea_model/faults.py; '' = none):
       # position_outage | imu_dropout | attitude_dropout, position_outlier:S-E:METRES,
       # noise_scale:S-E:FACTOR, sensor_delay:S-E:SECONDS:imu|attitude|position|velocity
       faults: ""
@@ -92,6 +97,8 @@
       initial_std: [0.31622776601683794, 0.31622776601683794, 0.31622776601683794, 0.31622776601683794]  # P0 = 0.1 I
       gating_enabled: false              # the code fuses every measurement
       covariance_propagation: continuous_jacobian   # P = F P F^T + W (S_Solve.m 27)
+      first_update_step: 1               # S_Solve.m's loop starts at sample 2 (t = dt): no update at t = 0
+      attitude_residual: paper_code_unwrapped_yaw   # the code's yaw residual is not wrapped (S_Solve.m 34)
       gate_probability: 0.9999         # chi-square innovation gate per sensor
 
     reference:
@@ -107,6 +114,8 @@
       step_duration_s: 2.0
       step_rise_s: 0.5                 # C^4 smoothing of each velocity edge [s] (a true step is not flyable)
       yaw_mode: tangent                # lemniscate yaw: tangent (to the horizontal velocity) | zero
+      construction: paper_code         # f_Trajectory.m: its roll/pitch split, numerical Euler rates
+      gradient_step_s: 0.001           # its gradient(., dt) spacing: the code's dt
 
     controller:
       mode: baseline                   # baseline | ea (settable in flight)

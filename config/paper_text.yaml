@@ -30,7 +30,7 @@
       # The true start deviates from the nominal start by N(0, diag(std^2)) (same groups).
       initial_error_std: [0.05, 0.02, 0.005, 0.005]
       divergence_bound_m: 10.0
-      # Sensor faults, comma-separated KIND:START-END[:ARG] (see ea_sim/faults.py; '' = none):
+      # Sensor faults, comma-separated KIND:START-END[:ARG] (see ea_model/faults.py; '' = none):
       # position_outage | imu_dropout | attitude_dropout, position_outlier:S-E:METRES,
       # noise_scale:S-E:FACTOR, sensor_delay:S-E:SECONDS:imu|attitude|position|velocity
       faults: ""

@@ -12,8 +12,11 @@
 * scoring: seconds to score a 20 s graph bag and a 20 s core record.
 * main command: wall seconds of the README's main command (``./scripts/run.py --mode ea --period 20
   --cycles 1``: a 20 s graph flight, scored), after set-up, as a subprocess.
-* real time (``--real-time-s S``): a real-time flight of S simulated seconds at the README's sustainable
-  setting (:data:`REAL_TIME_SETTING`): late control steps, their fraction, the largest command latency.
+* real time (``--real-time-s S``): real-time flights of S simulated seconds at the default (paper's) rates and
+  at the lighter setting (:data:`REAL_TIME_SETTINGS`), and the README's live switch (12 s, baseline → EA at
+  7 s): late and skipped control steps, command latency p99 and largest, tracking RMSE against the lockstep
+  flight of the same seed, the machine's load before each.
+* bag writing/reading and the Foxglove bridge's cost to a publisher (``bench_extra.py``).
 * the machine's load average before and after.
 """
 
@@ -192,34 +195,78 @@ def main_command_figures(domain_id: int) -> dict:
             "wall_s": round(wall, 2), "wall_over_simulated": round(wall / 20.0, 3)}
 
 
-#: The README's sustainable real-time setting: physics at 1 kHz, control and estimation at 100 Hz, IMU and
-#: attitude at 200 Hz (at 1 kHz the five processes need about 1.5 of this machine's 2 cores and the
-#: scheduling bursts make ~1 % of the commands late; at 200 Hz none were in a 20 s trial).
-REAL_TIME_SETTING = ("--real-time --control-period-steps 10 -p sensors.imu.rate_hz:=200 "
-                     "-p sensors.attitude.rate_hz:=200")
+#: Real-time settings bench.py flies: the paper's rates (the default: physics, IMU, attitude, estimation and control
+#: at 1 kHz) and the lighter documented setting (control and estimation at 100 Hz, IMU and attitude at 200 Hz).
+REAL_TIME_SETTINGS: dict[str, str] = {
+    "default": "",
+    "light": "--control-period-steps 10 -p sensors.imu.rate_hz:=200 -p sensors.attitude.rate_hz:=200",
+}
+RUN_PY = str(Path(__file__).resolve().parent / "run.py")
 
 
-def real_time_figures(duration_s: float, domain_id: int) -> dict:
-    """A real-time flight at the README's sustainable setting: late steps and the largest lag (from its score)."""
-    out = Path(tempfile.mkdtemp(prefix="ea_bench_rt_"))
-    command = [str(Path(__file__).resolve().parent / "run.py"), *REAL_TIME_SETTING.split(), "--duration",
-               f"{duration_s:g}", "--quiet", "--json", "--out", str(out / "run"), "--domain-id", str(domain_id)]
+def _score_of(done: subprocess.CompletedProcess[str]) -> dict:
     try:
+        score: dict = json.loads(done.stdout)
+        return score
+    except json.JSONDecodeError:
+        return {}
+
+
+def real_time_figures(setting: str, duration_s: float, domain_id: int, switch_at_s: float | None = None) -> dict:
+    """One real-time flight of the README command at ``setting`` (REAL_TIME_SETTINGS), measured from its score and
+    latency trace, beside the lockstep flight of the same configuration and seed (core backend: bit-identical to
+    the lockstep graph). ``switch_at_s``: fly baseline and switch to EA with ./scripts/set_mode.py at that
+    simulated time (the README's live switch)."""
+    extra = REAL_TIME_SETTINGS[setting].split()
+    mode = ["--mode", "baseline"] if switch_at_s is not None else []
+    out = Path(tempfile.mkdtemp(prefix="ea_bench_rt_"))
+    run_dir = out / "run"
+    command = [RUN_PY, "--real-time", *extra, *mode, "--duration", f"{duration_s:g}", "--quiet", "--json",
+               "--out", str(run_dir), "--domain-id", str(domain_id)]
+    switched = None
+    try:
+        load_before = load()
         start = time.perf_counter()
-        done = subprocess.run(command, capture_output=True, text=True)
+        flight = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if switch_at_s is not None:
+            from ea_bringup.graph import read_progress
+
+            while flight.poll() is None:
+                progress = read_progress(run_dir / "progress")
+                if progress is not None and progress.sim_s >= switch_at_s:
+                    switched = subprocess.run([str(Path(RUN_PY).parent / "set_mode.py"), "ea", "--domain-id",
+                                               str(domain_id)], capture_output=True, text=True)
+                    break
+                time.sleep(0.05)
+        stdout, stderr = flight.communicate()
         wall = time.perf_counter() - start
-        try:
-            score = json.loads(done.stdout)
-        except json.JSONDecodeError:
-            score = {}
+        done = subprocess.CompletedProcess(command, flight.returncode, stdout, stderr)
+        score = _score_of(done)
+        lockstep = {} if switch_at_s is not None else _score_of(subprocess.run(
+            [RUN_PY, "--backend", "core", *extra, *mode, "--duration", f"{duration_s:g}", "--quiet", "--json",
+             "--out", str(out / "core")], capture_output=True, text=True))
     finally:
         shutil.rmtree(out, ignore_errors=True)
     late, control_steps = score.get("late_steps"), score.get("control_steps")
-    return {"command": f"./scripts/run.py {REAL_TIME_SETTING} --duration {duration_s:g}", "exit_code": done.returncode,
-            "wall_s": round(wall, 2), "control_steps": control_steps, "late_steps": late,
-            "late_fraction": round(late / control_steps, 6) if late is not None and control_steps else None,
-            "max_lag_s": score.get("max_lag_s"), "control_period_s": 0.01,
-            "stderr_tail": done.stderr[-400:] if done.returncode else ""}
+    period_steps = 10 if "--control-period-steps 10" in REAL_TIME_SETTINGS[setting] else 1
+    trk, trk_lockstep = score.get("trk_pos_rmse_m"), lockstep.get("trk_pos_rmse_m")
+    figures = {
+        "command": " ".join(["./scripts/run.py", *command[1:command.index("--quiet")]]),
+        "exit_code": done.returncode, "wall_s": round(wall, 2), "load_before": load_before,
+        "control_period_s": period_steps * 0.001, "control_steps": control_steps, "late_steps": late,
+        "late_fraction": round(late / control_steps, 6) if late is not None and control_steps else None,
+        "skipped_control_steps": score.get("skipped_control_steps"), "p99_lag_s": score.get("p99_lag_s"),
+        "max_lag_s": score.get("max_lag_s"), "stopped": score.get("stopped"),
+        "trk_pos_rmse_m": trk, "trk_pos_rmse_lockstep_m": trk_lockstep,
+        "trk_over_lockstep": round(trk / trk_lockstep, 3) if trk and trk_lockstep else None,
+        "stderr_tail": done.stderr[-400:] if done.returncode else "",
+    }
+    if switch_at_s is not None:
+        figures["switch_requested_at_s"] = switch_at_s
+        figures["set_mode"] = (switched.stdout.strip()[-200:] if switched is not None else "not reached")
+        figures["segments"] = [{k: seg.get(k) for k in ("mode", "from_s", "to_s", "trk_pos_rmse_m")}
+                               for seg in score.get("segments", [])]
+    return figures
 
 
 def speed_table(result: dict, command: str) -> str:
@@ -245,16 +292,28 @@ def speed_table(result: dict, command: str) -> str:
                      f"{max(graph['floor_us_per_step']):,.0f} µs per step, {graph['flights_each']} × "
                      f"{graph['simulated_s_each']:g} s each; bag {graph['bag_mb_per_simulated_minute']} MB per "
                      "simulated minute)"))
-    real_time = result.get("real_time")
-    if real_time:
-        late = real_time.get("late_fraction")
-        lag = real_time.get("max_lag_s")
-        rows.append((f"`{real_time['command']}`", "≤ 0.1 % late, none later than one control period, exit 0",
-                     f"**{real_time['late_steps']} of {real_time['control_steps']} late"
-                     f" ({100 * late:.2f} %)**, largest lag {1e3 * lag:.1f} ms (control period "
-                     f"{1e3 * real_time['control_period_s']:.0f} ms), exit {real_time['exit_code']}, "
-                     f"{real_time['wall_s']:.1f} s wall; load before {load_text(result.get('load_before_real_time'))}"
-                     if late is not None and lag is not None else f"exit {real_time['exit_code']}"))
+    for key, goal in (("real_time_default", "p99 ≤ 2 control periods, ≤ 1 % late, no divergence, trk ≤ 1.5× lockstep"),
+                      ("real_time_light", "≤ 0.1 % late"),
+                      ("real_time_switch", "completes, two segments, no divergence")):
+        rt = result.get(key)
+        if not rt:
+            continue
+        if rt.get("late_fraction") is None or rt.get("max_lag_s") is None:
+            rows.append((f"`{rt['command']}`", goal, f"exit {rt['exit_code']}"))
+            continue
+        period_ms = 1e3 * rt["control_period_s"]
+        text = (f"**{rt['late_steps']} of {rt['control_steps']} late ({100 * rt['late_fraction']:.2f} %)**, "
+                f"{rt['skipped_control_steps']} skipped, command latency p99 {1e3 * rt['p99_lag_s']:.1f} ms "
+                f"({rt['p99_lag_s'] * 1e3 / period_ms:.1f} periods of {period_ms:.0f} ms), largest "
+                f"{1e3 * rt['max_lag_s']:.1f} ms; trk {rt['trk_pos_rmse_m']:.3f} m"
+                + (f" vs lockstep {rt['trk_pos_rmse_lockstep_m']:.3f} m ({rt['trk_over_lockstep']}×); "
+                   if rt.get("trk_pos_rmse_lockstep_m") else "; ") +
+                f"{'stopped: ' + str(rt['stopped']) if rt['stopped'] else 'no divergence'}; exit {rt['exit_code']}, "
+                f"{rt['wall_s']:.1f} s wall; load before {load_text(rt.get('load_before'))}")
+        if "segments" in rt:
+            text += "; segments " + ", ".join(f"{seg['mode']} {seg['from_s']:.2f}–{seg['to_s']:.2f} s "
+                                              f"(trk {seg['trk_pos_rmse_m']:.3f} m)" for seg in rt["segments"])
+        rows.append((f"`{rt['command']}`", goal, text))
     scoring = result.get("scoring")
     if scoring:
         rows.append(("score a 20 s recording", "≤ 2 s", f"**{scoring['score_graph_20s_s']} s** (graph bag), "
@@ -285,7 +344,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--no-scoring", action="store_true", help="skip the scoring figures")
     parser.add_argument("--no-main-command", action="store_true", help="skip timing the README's main command")
     parser.add_argument("--real-time-s", type=float, default=0.0, metavar="S",
-                        help="also fly S simulated seconds in real time at the sustainable setting (0 = skip)")
+                        help="also fly S simulated seconds in real time at the default rates and at the light "
+                             "setting, and the 12 s live switch (0 = skip)")
+    parser.add_argument("--no-extra", action="store_true", help="skip the bag and Foxglove figures (bench_extra.py)")
     parser.add_argument("--domain-id", type=int, default=95)
     parser.add_argument("--markdown", default=None, metavar="PATH",
                         help="also write the figures as a Markdown table (stamped with command and revision)")
@@ -310,8 +371,13 @@ def main(argv: list[str]) -> int:
     if not args.no_main_command:
         result["main_command"] = main_command_figures(args.domain_id + 20)
     if args.real_time_s > 0:
-        result["load_before_real_time"] = load()
-        result["real_time"] = real_time_figures(args.real_time_s, args.domain_id + 30)
+        result["real_time_default"] = real_time_figures("default", args.real_time_s, args.domain_id + 30)
+        result["real_time_light"] = real_time_figures("light", args.real_time_s, args.domain_id + 31)
+        result["real_time_switch"] = real_time_figures("default", 12.0, args.domain_id + 32, switch_at_s=7.0)
+    if not args.no_extra:
+        from bench_extra import extra_figures
+
+        result["extra"] = extra_figures(args.domain_id + 40)
     result["load_after"] = load()
     print(json.dumps(result, indent=2))
     if args.markdown:

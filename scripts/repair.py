@@ -5,9 +5,12 @@ RUN_OR_BAG is a run dir (containing bag/) or a bag dir. The MCAP file is read re
 (CRC-checked) up to the last complete chunk and rewritten as a complete file with summary and
 footer; metadata.yaml is regenerated from what was recovered (ea_bag.recover_bag). The
 original file is kept beside it as <name>.mcap.orig. Prints the recovered messages per topic
-(--json: as JSON). Repairing an intact bag rewrites the same content.
+(--json: as JSON). Repairing an intact bag rewrites the same content. A bag that is complete (its
+MCAP summary is there) but damaged inside (a corrupt chunk, counts that disagree with its summary) is
+refused and left as it is: recovery keeps only the records before the first damaged one, so it would
+silently drop the rest of a flight whose recorder did finish.
 
-Exit codes: 0 repaired; 2 not a bag / cannot be recovered.
+Exit codes: 0 repaired; 2 not a bag / cannot be recovered / complete but damaged.
 
 Example:  ./scripts/repair.py runs/20260101_120000_ea
 """
@@ -39,7 +42,7 @@ def main(argv: list[str]) -> int:
     import argparse
     import json
 
-    from ea_bag import BagError, bag_is_complete, recover_bag
+    from ea_bag import BagError, bag_is_complete, read_bag_once, recover_bag
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("path", type=Path, metavar="RUN_OR_BAG", help="run dir (with bag/) or bag dir")
@@ -51,6 +54,13 @@ def main(argv: list[str]) -> int:
             was_complete = bag_is_complete(bag_dir)
         except BagError:
             was_complete = False
+        if was_complete:
+            try:
+                read_bag_once(bag_dir)  # every chunk, CRC-checked, against the summary's counts
+            except BagError as err:
+                raise BagError(f"{bag_dir}: the bag is complete (its recorder closed it) but damaged: {err}; "
+                               "recovery would keep only the records before the damage, so nothing was "
+                               "changed") from err
         counts = recover_bag(bag_dir)
     except (NotABagError, BagError, OSError) as err:
         print(f"repair.py: {err}", file=sys.stderr)

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from ea_bringup.flight import FlightResult
+    from ea_ros.protocol import Progress
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _env import ensure_environment
@@ -84,14 +85,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, object]:
-    """The parameter overrides the flags ask for (``-p`` names may carry a node prefix)."""
+    """The parameter overrides the flags ask for (``-p`` names are schema names, without a node prefix)."""
     from ea_bringup.flight_config import parse_override
 
     overrides: dict[str, object] = {}
     for text in args.overrides:
         name, value = parse_override(text)
-        node, _, rest = name.partition(".")
-        overrides[rest if node.startswith("ea_") and rest else name] = value
+        overrides[name] = value
     if args.mode:
         overrides["controller.mode"] = args.mode
     if args.reference:
@@ -124,6 +124,8 @@ def print_summary(score: dict) -> None:
         print(f"{key:32s} {'-' if value is None else format(value, '.4g')}")
     if score.get("real_time"):
         print(f"{'late control steps':32s} {score['late_steps']} of {score['control_steps']}")
+        print(f"{'skipped control steps':32s} {score.get('skipped_control_steps', 0)}")
+        print(f"{'command latency p99 [ms]':32s} {1e3 * (score.get('p99_lag_s') or 0.0):.2f}")
         print(f"{'largest command latency [ms]':32s} {1e3 * score['max_lag_s']:.2f}")
     for warning in score.get("warnings", []):
         print(f"WARNING: {warning}")
@@ -132,20 +134,23 @@ def print_summary(score: dict) -> None:
 
 
 class ProgressLine:
-    """Once per wall second on stderr: simulated time of total, real-time factor, ETA (and, in real time, lateness)."""
+    """Once per wall second on stderr: simulated time of total, real-time factor (simulated s per wall s), ETA and, in
+    real time, how far behind the graph is (late and skipped control steps, command latency p99 and largest)."""
 
     def __init__(self, real_time: bool) -> None:
         self.real_time = real_time
         self.tty = sys.stderr.isatty()
         self.printed = False
 
-    def __call__(self, step: int, steps: int, wall_s: float, late: int, max_lag_s: float) -> None:
-        done = step / steps if steps else 1.0
-        rate = step / wall_s if wall_s > 0 else 0.0
-        eta = (steps - step) / rate if rate > 0 else float("inf")
-        text = f"flight {100 * done:5.1f} %  step {step}/{steps}  real-time factor {rate / 1000.0:.2f}  ETA {eta:.0f} s"
+    def __call__(self, progress: Progress) -> None:
+        done = progress.step / progress.steps if progress.steps else 1.0
+        steps_per_s = progress.step / progress.wall_s if progress.wall_s > 0 else 0.0
+        eta = (progress.steps - progress.step) / steps_per_s if steps_per_s > 0 else float("inf")
+        text = (f"flight {100 * done:5.1f} %  step {progress.step}/{progress.steps}  real-time factor "
+                f"{progress.real_time_factor:.2f}  ETA {eta:.0f} s")
         if self.real_time:
-            text += f"  late {late}  largest lag {1e3 * max_lag_s:.1f} ms"
+            text += (f"  late {progress.late_steps}  skipped {progress.skipped_control_steps}  lag p99 "
+                     f"{1e3 * progress.p99_lag_s:.1f} ms  largest {1e3 * progress.max_lag_s:.1f} ms")
         print(("\r" if self.tty else "") + text, end="" if self.tty else "\n", file=sys.stderr, flush=True)
         self.printed = True
 

@@ -5,7 +5,8 @@ for EA vs baseline and for each source vs model; results under --out, the page a
 
 Flights run on the ROS-free loop in local worker processes (or on a Dask cluster with --scheduler).
 Re-running the same command resumes (complete runs are kept); --rescore scores every complete run again
-from its recording; --dry-run prints the flight count and an ETA and flies nothing.
+from its recording; --dry-run prints the flight count and an ETA and flies nothing; --pages-only flies nothing
+and rebuilds the page, its figures and the aggregate CSVs from the committed per-run CSV (results/indi/runs.csv).
 """
 
 from __future__ import annotations
@@ -29,7 +30,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per cell and mode (default 20)")
     parser.add_argument("--cycles", type=float, default=1.0, help="lemniscate cycles per flight (default 1)")
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "indi", help="results directory")
-    parser.add_argument("--page", type=Path, default=ROOT / "docs" / "indi.md", help="generated page")
+    parser.add_argument("--page", type=Path, default=None, help="generated page (default docs/indi.md)")
+    parser.add_argument("--readme", type=Path, default=None, metavar="PATH",
+                        help="the README whose generated block of this page to rewrite (default: the repository's "
+                             "README.md when the page is the default one, else none)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local worker processes")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="run the flights on a Dask distributed cluster (e.g. tcp://host:8786); its workers "
@@ -37,7 +41,14 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--dry-run", action="store_true", help="print the flight count and an ETA, fly nothing")
     parser.add_argument("--rescore", action="store_true",
                         help="score every complete run again from its recording; fly only what is missing")
+    parser.add_argument("--pages-only", action="store_true",
+                        help="fly nothing: rebuild the page, its figures, cells.csv and vs_model.csv from the "
+                             "per-run CSV (<out>/runs.csv, or --runs-csv)")
+    parser.add_argument("--runs-csv", type=Path, default=None, metavar="PATH",
+                        help="with --pages-only: the per-run CSV to rebuild from (default <out>/runs.csv)")
     args = parser.parse_args(argv)
+    if args.runs_csv is not None and not args.pages_only:
+        parser.error("--runs-csv is read by --pages-only only")
     if args.seeds < 2:
         parser.error(f"--seeds {args.seeds}: the paired intervals need at least 2 seeds")
     return args
@@ -45,13 +56,26 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str]) -> int:
     """Run the study (ea_analysis.indi_study.run_study) with the parsed options."""
-    from ea_analysis.indi_study import StudyOptions, run_study
+    from ea_analysis.indi_study import StudyOptions, rebuild_pages, run_study
+    from ea_analysis.prose import BlockError
 
     args = parse_args(argv)
-    options = StudyOptions(out=args.out, page=args.page, seeds=args.seeds, cycles=args.cycles, workers=args.workers,
-                           scheduler=args.scheduler, rescore=args.rescore, dry_run=args.dry_run)
+    options = StudyOptions(out=args.out, page=args.page or ROOT / "docs" / "indi.md", seeds=args.seeds,
+                           cycles=args.cycles, workers=args.workers, scheduler=args.scheduler, rescore=args.rescore,
+                           dry_run=args.dry_run,
+                           readme=args.readme or (ROOT / "README.md" if args.page is None else None))
     command = "./scripts/study.py" + ("" if not argv else " " + shlex.join(argv))
-    return run_study(options, command, lambda text: print(text, flush=True))
+
+    def say(text: str) -> None:
+        print(text, flush=True)
+
+    try:
+        if args.pages_only:
+            return rebuild_pages(options, command, args.runs_csv, say)
+        return run_study(options, command, say)
+    except BlockError as err:
+        print(f"study.py: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -8,8 +8,9 @@ ROS-free loop (bit-identical to the node graph, tested) in local worker processe
 re-flies N of them through the node graph and asserts every score field equal; --backend graph flies
 everything through the graph; --scheduler ADDRESS runs the jobs on a Dask distributed cluster.
 Re-running the same command resumes (complete runs are kept); --rescore scores every complete run again
-from its recording. --study paper-length flies 10 cycles of T = 20 s and 10 s (paper_code_literal,
-paper_text) into results/paper_length and docs/paper_length.md.
+from its recording; --pages-only flies nothing and rebuilds the page, its figures and the aggregate CSVs
+from the committed per-run CSV (results/runs.csv). --study paper-length flies 10 cycles of T = 20 s and
+10 s (paper_code_literal, paper_text) into results/paper_length and docs/paper_length.md.
 """
 
 from __future__ import annotations
@@ -60,11 +61,23 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--dry-run", action="store_true", help="list the jobs and the simulated time, fly nothing")
     parser.add_argument("--rescore", action="store_true",
                         help="score every complete run again from its recording; fly only what is missing")
-    return parser.parse_args(argv)
+    parser.add_argument("--readme", type=Path, default=None, metavar="PATH",
+                        help="the README whose generated block of this page to rewrite (default: the repository's "
+                             "README.md when the page is the default one, else none)")
+    parser.add_argument("--pages-only", action="store_true",
+                        help="fly nothing: rebuild the page, its figures and the aggregate CSVs from the per-run CSV "
+                             "(<out>/runs.csv, or --runs-csv)")
+    parser.add_argument("--runs-csv", type=Path, default=None, metavar="PATH",
+                        help="with --pages-only: the per-run CSV to rebuild from (default <out>/runs.csv)")
+    args = parser.parse_args(argv)
+    if args.runs_csv is not None and not args.pages_only:
+        parser.error("--runs-csv is read by --pages-only only")
+    return args
 
 
 def main(argv: list[str]) -> int:
-    from ea_analysis.sweep_report import SweepOptions, run_sweep, study_options
+    from ea_analysis.prose import BlockError
+    from ea_analysis.sweep_report import SweepOptions, rebuild_pages, run_sweep, study_options
     from ea_bringup.flight_config import preset_path
     from ea_model.config import ConfigError
 
@@ -77,7 +90,8 @@ def main(argv: list[str]) -> int:
         presets=names(args.presets), modes=names(args.modes), seeds=args.seeds, cycles=args.cycles,
         awareness=floats(args.awareness), awareness_duration_s=args.awareness_duration, backend=args.backend,
         workers=args.jobs, scheduler=args.scheduler, domain_base=args.domain_base, graph_check=args.graph_check,
-        rescore=args.rescore, dry_run=args.dry_run)
+        rescore=args.rescore, dry_run=args.dry_run,
+        readme=args.readme or (ROOT / "README.md" if args.page is None else None))
     if study:
         options = study_options(study, options)
     try:
@@ -87,7 +101,17 @@ def main(argv: list[str]) -> int:
         print(f"sweep.py: {err}", file=sys.stderr)
         return 2
     command = "./scripts/sweep.py" + ("" if not argv else " " + shlex.join(argv))
-    return run_sweep(options, command, lambda text: print(text, flush=True))
+
+    def say(text: str) -> None:
+        print(text, flush=True)
+
+    try:
+        if args.pages_only:
+            return rebuild_pages(options, command, args.runs_csv, say)
+        return run_sweep(options, command, say)
+    except BlockError as err:
+        print(f"sweep.py: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

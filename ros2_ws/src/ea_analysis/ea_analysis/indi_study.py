@@ -15,13 +15,17 @@ resumably by ``ea_analysis.sweep_runner``), :func:`aggregate` turns the score ro
 source ≠ model) with the seed-paired interval of that source against model-based INDI in the same cell
 (both through :func:`paired_comparison`, on ``ea_analysis.statistics``). :func:`write_page` draws the
 figures and writes the page, stamped with the command and git revision; its findings are generated from
-those rows. :func:`run_study` is the whole study for ``scripts/study.py``. ROS-free.
+those rows, and every table counts, per cell, the flights that stopped early (they stay in the means).
+:func:`run_study` is the whole study for ``scripts/study.py``; :func:`rebuild_pages` (``--pages-only``)
+rebuilds the page, its figures, the aggregate CSVs and the README's block (:mod:`ea_analysis.prose`) from
+a committed ``runs.csv``, flying nothing (:func:`write_study_outputs` is a function of the rows). ROS-free.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -39,8 +43,16 @@ from ea_model.vocabulary import Mode, StateSource, XdotSource
 
 from ea_analysis.plotting import EXTRA_COLOURS
 from ea_analysis.results_page import _fmt, _pm
-from ea_analysis.statistics import mean_interval, minimum_detectable_effect, relative_improvement_interval
-from ea_analysis.sweep import Job, plan, write_csv
+from ea_analysis.statistics import (
+    STOPPED_NOTE,
+    mean_interval,
+    minimum_detectable_effect,
+    relative_improvement_interval,
+    stopped_count,
+    stopped_text,
+)
+from ea_analysis.sweep import Job, plan, read_csv, write_csv
+from ea_analysis.sweep_report import INVOCATION_SETTINGS, REBUILT_SETTING, rebuilt_note
 from ea_analysis.sweep_runner import DaskRunner, LocalRunner, Runner, default_workers, execute
 
 XDOT_SOURCES = tuple(s.value for s in XdotSource)
@@ -207,7 +219,7 @@ def mode_columns(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     for mode in MODES:
         group = [r for r in runs if r["mode"] == mode]
         stopped = [r for r in group if r.get("stopped")]
-        out.update({f"{mode}_n": len(group), f"{mode}_stopped": len(stopped),
+        out.update({f"{mode}_n": len(group), f"{mode}_stopped": stopped_count(group),
                     f"{mode}_stop_reason": stopped[0]["stopped"] if stopped else "",
                     f"{mode}_flown_s_mean": float(np.mean([r["duration_s"] for r in group])) if group else math.nan})
         for metric in (*STUDY_METRICS, "saturation_fraction"):
@@ -468,28 +480,44 @@ def _cell_head(entry: Mapping[str, Any]) -> str:
 
 
 def cell_table(cell_rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """One row per cell: both modes' errors, EA vs baseline, saturation, stops."""
-    lines = ["| preset | T [s] | perturbation | state | xdot source | trk. total [m] baseline / EA | EA vs baseline, "
-             "trk. total [95 % CI] | trk. horizontal [m] | trk. vertical [m] | est. pos [m] | saturated steps [%] | "
-             "stopped early |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    """One row per cell: both modes' errors, EA vs baseline, saturation, stops (under :data:`STOPPED_NOTE`)."""
+    lines = [STOPPED_NOTE, "",
+             "| preset | T [s] | perturbation | state | xdot source | stopped (baseline / EA) | "
+             "trk. total [m] baseline / EA | EA vs baseline, trk. total [95 % CI] | trk. horizontal [m] | "
+             "trk. vertical [m] | est. pos [m] | saturated steps [%] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for entry in cell_rows:
         lines.append(
-            f"{_cell_head(entry)} {_both(entry, 'trk_pos_rmse_m')} | {_ci(entry, 'improvement_trk_pos_rmse_m')} | "
-            f"{_both(entry, 'trk_horizontal_rmse_m')} | {_both(entry, 'trk_vertical_rmse_m')} | "
-            f"{_both(entry, 'est_pos_rmse_m')} | {_both(entry, 'saturation_fraction', 100.0)} | "
-            f"{entry['baseline_stopped']} of {entry['baseline_n']} / {entry['ea_stopped']} of {entry['ea_n']} |")
+            f"{_cell_head(entry)} {_mode_stops(entry)} | {_both(entry, 'trk_pos_rmse_m')} | "
+            f"{_ci(entry, 'improvement_trk_pos_rmse_m')} | {_both(entry, 'trk_horizontal_rmse_m')} | "
+            f"{_both(entry, 'trk_vertical_rmse_m')} | {_both(entry, 'est_pos_rmse_m')} | "
+            f"{_both(entry, 'saturation_fraction', 100.0)} |")
     return lines
+
+
+def _mode_stops(entry: Mapping[str, Any]) -> str:
+    """'k of n / k of n': how many of a cell's baseline and EA flights stopped early."""
+    return (f"{stopped_text(entry['baseline_stopped'], entry['baseline_n'])} / "
+            f"{stopped_text(entry['ea_stopped'], entry['ea_n'])}")
 
 
 def source_table(source_rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """One row per (cell, mode, source ≠ model): the paired improvement over model-based INDI per metric."""
-    lines = ["| preset | T [s] | perturbation | state | xdot source | mode | paired seeds | "
+    """One row per (cell, mode, source ≠ model): the paired improvement over model-based INDI per metric, and how
+    many of the paired flights of the source and of model-based INDI stopped early (under :data:`STOPPED_NOTE`)."""
+    lines = [STOPPED_NOTE, "",
+             "| preset | T [s] | perturbation | state | xdot source | mode | paired seeds | stopped (source / model) | "
              + " | ".join(f"{METRIC_TITLES[m]} vs model [95 % CI]" for m in STUDY_METRICS) + " |",
-             "|---|---|---|---|---|---|---|" + "---|" * len(STUDY_METRICS)]
+             "|---|---|---|---|---|---|---|---|" + "---|" * len(STUDY_METRICS)]
     for row in source_rows:
-        lines.append(f"{_cell_head(row)} {row['mode']} | {row['paired_n']} | "
+        lines.append(f"{_cell_head(row)} {row['mode']} | {row['paired_n']} | {_source_stops(row)} | "
                      + " | ".join(_ci(row, f"vs_model_{m}") for m in STUDY_METRICS) + " |")
     return lines
+
+
+def _source_stops(row: Mapping[str, Any]) -> str:
+    """'k of n / k of n': the paired flights of a source row that stopped early, the source's and model's."""
+    return (f"{stopped_text(row['stopped'], row['paired_n'])} / "
+            f"{stopped_text(row['model_stopped'], row['paired_n'])}")
 
 
 def stop_table(cell_rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -497,7 +525,8 @@ def stop_table(cell_rows: Sequence[Mapping[str, Any]]) -> list[str]:
     stopped = [(e, m) for e in cell_rows for m in MODES if e[f"{m}_stopped"]]
     if not stopped:
         return ["No flight stopped early."]
-    lines = ["| preset | T [s] | perturbation | state | xdot source | mode | stopped | mean flown [s] | first reason |",
+    lines = [STOPPED_NOTE, "",
+             "| preset | T [s] | perturbation | state | xdot source | mode | stopped | mean flown [s] | first reason |",
              "|---|---|---|---|---|---|---|---|---|"]
     for entry, mode in stopped:
         lines.append(f"{_cell_head(entry)} {mode} | {entry[f'{mode}_stopped']} of {entry[f'{mode}_n']} | "
@@ -568,8 +597,10 @@ def source_by_perturbation(source_rows: Sequence[Mapping[str, Any]], metric: str
     """Per (source, perturbation, state source) over presets, periods and modes: how many comparisons with model
     are better, worse or not different, and the range of the significant changes."""
     prefix = f"vs_model_{metric}"
-    lines = [f"| xdot source | perturbation | state | comparisons | better | worse | no significant difference | "
-             f"significant changes of {METRIC_TITLES[metric]} vs model |", "|---|---|---|---|---|---|---|---|"]
+    lines = [STOPPED_NOTE, "",
+             f"| xdot source | perturbation | state | comparisons | stopped (source / model) | better | worse | "
+             f"no significant difference | significant changes of {METRIC_TITLES[metric]} vs model |",
+             "|---|---|---|---|---|---|---|---|---|"]
     keys: list[tuple[str, str, str]] = []
     for row in source_rows:
         key = (row["source"], row["perturbation"], row["state_source"])
@@ -582,7 +613,10 @@ def source_by_perturbation(source_rows: Sequence[Mapping[str, Any]], metric: str
         significant = sorted(r[f"{prefix}_pct"] for r, v in zip(group, verdicts, strict=True)
                              if v in ("better", "worse"))
         changes = f"{significant[0]:+.2f} % to {significant[-1]:+.2f} %" if significant else "—"
-        lines.append(f"| {source} | {perturbation} | {state} | {len(group)} | {verdicts.count('better')} | "
+        flights = sum(int(r["paired_n"]) for r in group)
+        stops = (f"{stopped_text(sum(int(r['stopped']) for r in group), flights)} / "
+                 f"{stopped_text(sum(int(r['model_stopped']) for r in group), flights)}")
+        lines.append(f"| {source} | {perturbation} | {state} | {len(group)} | {stops} | {verdicts.count('better')} | "
                      f"{verdicts.count('worse')} | {verdicts.count('no significant difference')} | {changes} |")
     return lines
 
@@ -709,7 +743,8 @@ def write_page(command: str, page: Path, cells: Sequence[Cell], cell_rows: Seque
               "vertical z), est = truth vs estimate (position), saturated = fraction of control steps at a rotor "
               "limit. Intervals are seed-paired Student-t 95 %: EA vs baseline = 100 (baseline − EA) / baseline, "
               "source vs model = 100 (model − source) / model in the same cell and mode; positive = lower error. "
-              "A flight that stops early (divergence) is scored over what it flew and counted in 'stopped early'.",
+              "A flight that stops early (divergence) is scored over what it flew, stays in the means and is counted "
+              "in the 'stopped' columns.",
               ""]
     lines += power_lines(cell_rows)
     lines += ["## Cells (mean ± std over the seeds; baseline / EA)", ""]
@@ -755,6 +790,7 @@ class StudyOptions:
     scheduler: str | None = None
     rescore: bool = False
     dry_run: bool = False
+    readme: Path | None = None  # the README whose generated block of this page to rewrite (None: leave it)
 
     def jobs(self) -> list[Job]:
         """Every flight of the study."""
@@ -785,6 +821,10 @@ def run_study(options: StudyOptions, command: str, say: Printer = print) -> int:
                                                     if options.scheduler else ""))
     if options.dry_run:
         return 0
+    if options.readme is not None:
+        from ea_analysis.prose import check_block
+
+        check_block(options.readme, options.page.stem)
     start = time.monotonic()
 
     def progress(count: int, total: int, eta_s: float, job: Job) -> None:
@@ -794,25 +834,77 @@ def run_study(options: StudyOptions, command: str, say: Printer = print) -> int:
     rows = execute(jobs, options.out, runner_for(options), "core", options.rescore, progress)
     rows.sort(key=lambda r: r["name"])
     wall_s = time.monotonic() - start
-    cell_rows, source_rows = aggregate(rows, options.cells)
     write_csv(rows, options.out / "runs.csv")
+    invocation = {"runner": where, "wall time of this invocation [s]": f"{wall_s:.0f} (resumed runs cost nothing)"}
+    write_study_outputs(options, command, rows, invocation)
+    say(f"wrote {options.page}, {options.out / 'cells.csv'}, {options.out / 'vs_model.csv'} in {wall_s:.0f} s")
+    return 0
+
+
+def flown_settings(cells: Sequence[Cell], rows: Sequence[Mapping[str, Any]], invocation: Mapping[str, str]
+                   ) -> dict[str, Any]:
+    """'What was flown', from the rows (and the facts of the invocation that flew them, :data:`INVOCATION_SETTINGS`;
+    :data:`ea_analysis.sweep_report.REBUILT_SETTING` when the page is rebuilt from a CSV)."""
+    cycles = sorted({round(float(r["planned_duration_s"]) / float(r["value"]), 9) for r in rows})
+    return {
+        "cells": len(cells), "seeds": len({r["seed"] for r in rows}),
+        "cycles per flight": ", ".join(f"{c:g}" for c in cycles) or "—",
+        "modes": ", ".join(m for m in MODES if any(r["mode"] == m for r in rows)), "flights": len(rows),
+        "simulated time [s]": f"{sum(float(r['planned_duration_s']) for r in rows):.0f}",
+        "backend": "core (the ROS-free loop, bit-identical to the node graph, tested)",
+        **{key: invocation.get(key, "not recorded") for key in INVOCATION_SETTINGS},
+        "flights flown at git revision(s)": ", ".join(sorted({str(r.get("git_revision", "unrecorded"))
+                                                              for r in rows})),
+        **({REBUILT_SETTING: invocation[REBUILT_SETTING]} if REBUILT_SETTING in invocation else {}),
+    }
+
+
+def write_study_outputs(options: StudyOptions, command: str, rows: Sequence[Mapping[str, Any]],
+                        invocation: Mapping[str, str]) -> Path:
+    """Everything the study derives from its rows: cells.csv, vs_model.csv, summary.json under ``options.out``,
+    the figures and the page (the cells: those of ``options.cells`` with flights among the rows)."""
+    groups = _group_rows(rows)
+    cells = tuple(c for c in options.cells if (c.label, c.preset, c.period_s) in groups)
+    cell_rows, source_rows = aggregate(rows, cells)
     write_csv(cell_rows, options.out / "cells.csv")
     write_csv(source_rows, options.out / "vs_model.csv")
     figure_dir = options.page.parent / FIGURE_SUBDIR
-    figures = {"RMSE vs model mismatch": mismatch_figure(rows, options.cells, figure_dir / "error_vs_mismatch.png"),
+    figures = {"RMSE vs model mismatch": mismatch_figure(rows, cells, figure_dir / "error_vs_mismatch.png"),
                "tracking RMSE vs mass mismatch per preset and period":
-                   mass_figure(rows, options.cells, figure_dir / "mass_mismatch.png"),
-               "disturbances": disturbance_figure(rows, options.cells, figure_dir / "disturbances.png")}
-    settings = {
-        "cells": len(options.cells), "seeds": options.seeds, "cycles per flight": f"{options.cycles:g}",
-        "modes": ", ".join(MODES), "flights": len(jobs), "simulated time [s]": f"{sum(j.duration_s for j in jobs):.0f}",
-        "backend": "core (the ROS-free loop, bit-identical to the node graph, tested)", "runner": where,
-        "wall time of this invocation [s]": f"{wall_s:.0f} (resumed runs cost nothing)",
-        "flights flown at git revision(s)": ", ".join(sorted({str(r.get("git_revision", "unrecorded"))
-                                                              for r in rows})),
-    }
-    write_page(command, options.page, options.cells, cell_rows, source_rows, settings, figures)
+                   mass_figure(rows, cells, figure_dir / "mass_mismatch.png"),
+               "disturbances": disturbance_figure(rows, cells, figure_dir / "disturbances.png")}
+    settings = flown_settings(cells, rows, invocation)
+    page = write_page(command, options.page, cells, cell_rows, source_rows, settings, figures)
     (options.out / "summary.json").write_text(json.dumps({"settings": settings, "cells": cell_rows,
                                                          "vs_model": source_rows}, indent=1, default=float))
-    say(f"wrote {options.page}, {options.out / 'cells.csv'}, {options.out / 'vs_model.csv'} in {wall_s:.0f} s")
+    if options.readme is not None:
+        from ea_analysis.prose import indi_summary, write_block
+
+        link = os.path.relpath(options.page.resolve(), options.readme.resolve().parent)
+        write_block(options.readme, options.page.stem,
+                    indi_summary(link, "./scripts/study.py", rows, cell_rows, source_rows))
+    return page
+
+
+def rebuild_pages(options: StudyOptions, command: str, runs_csv: Path | None = None, say: Printer = print) -> int:
+    """The page, its figures, cells.csv and vs_model.csv again from a committed ``runs.csv`` (default
+    ``<options.out>/runs.csv``), flying nothing; the facts of the invocation that flew the runs
+    (:data:`INVOCATION_SETTINGS`) from the ``summary.json`` beside it."""
+    source = runs_csv or options.out / "runs.csv"
+    if not source.is_file():
+        say(f"study: --pages-only needs the per-run CSV {source}, which does not exist (fly the study first)")
+        return 2
+    if options.readme is not None:
+        from ea_analysis.prose import check_block
+
+        check_block(options.readme, options.page.stem)
+    rows = sorted(read_csv(source), key=lambda r: r["name"])
+    summary_path = source.parent / "summary.json"
+    flown = json.loads(summary_path.read_text()).get("settings", {}) if summary_path.is_file() else {}
+    invocation = {key: str(flown[key]) for key in INVOCATION_SETTINGS if key in flown}
+    invocation[REBUILT_SETTING] = rebuilt_note(source, len(rows))
+    options.out.mkdir(parents=True, exist_ok=True)
+    write_study_outputs(options, command, rows, invocation)
+    say(f"rebuilt {options.page}, {options.out / 'cells.csv'}, {options.out / 'vs_model.csv'} from {source} "
+        f"({len(rows)} runs), flying nothing")
     return 0

@@ -16,11 +16,19 @@ wanted topic's payloads, the counts and the metadata together. The fixed-layout 
 bulk (``ea_bag.codec``); the controller's diagnostics (DiagnosticArray of KeyValue strings) by
 :func:`decode_controller_diagnostics`, and the few /parameter_events messages with mcap-ros2-support's
 decoder. A bag whose recorder died (no MCAP summary) is refused unless ``tolerate_truncation``; then it
-is read record by record, once, up to its last complete chunk.
+is read record by record, once, up to its last complete chunk. A complete bag that cannot be read (a
+corrupt chunk, a payload or a topic type that is not what the stack records) raises RecordingError naming
+the bag, the topic or chunk and what is wrong.
+
+Bags of schema 1 (no ``schema_version`` in ``ea_run_config``: absolute topic names, wall-clock MCAP log
+times, a manifest on /sim/step every step and a done manifest without control-step count) are read
+alike: rows come from the header stamps, never from log times, only the done manifest counts, and its
+control steps are the control instants of the steps it flew.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import struct
@@ -69,6 +77,8 @@ ROW_TOPICS = (GROUND_TRUTH, ODOM, REFERENCE, CMD, CONTROLLER_DIAGNOSTICS)
 #: Parameters whose in-flight changes :func:`parameter_changes` reports.
 TRACKED_PARAMETERS = ("controller.mode",)
 PARAMETER_EVENT_TYPE = "rcl_interfaces/msg/ParameterEvent"
+#: What a bag without ``schema_version`` in its run configuration is (schema 2 added the key).
+UNVERSIONED_BAG_SCHEMA = "1"
 
 
 @dataclass(frozen=True)
@@ -167,29 +177,57 @@ def read_bag_recording(bag_dir: Path | str, *, tolerate_truncation: bool = False
     diagnostics_topic = names[CONTROLLER_DIAGNOSTICS.name]
     if contents.messages.get(diagnostics_topic):
         _check_type(contents, diagnostics_topic, DIAGNOSTICS_TYPE)
-        stamps, values = decode_controller_diagnostics([m[2] for m in contents.messages[diagnostics_topic]])
+        try:
+            stamps, values = decode_controller_diagnostics([m[2] for m in contents.messages[diagnostics_topic]])
+        except (BagError, ValueError) as err:
+            raise _undecodable(bag_dir, diagnostics_topic, err) from err
         tracks[CONTROLLER_DIAGNOSTICS.name] = _last_per_stamp(stamps, values)
     record = _rows(tracks, dt, bag_dir)
-    manifest = None
-    for _log_time, _publish_time, payload in contents.messages.get(names[SIM_STEP.name], []):
-        decoded = decode_manifest(payload)
-        if decoded is not None:
-            manifest = decoded
+    schema_version = run_config.get("schema_version") or UNVERSIONED_BAG_SCHEMA
+    manifest = _done_manifest(contents, names[SIM_STEP.name], bag_dir)
+    if manifest is not None and schema_version == UNVERSIONED_BAG_SCHEMA and not manifest.control_steps:
+        period = stored_config(params_text, str(bag_dir)).controller.period_steps  # schema 1 did not count them
+        manifest = dataclasses.replace(manifest, control_steps=-(-manifest.steps // period))
     events_topic = names[PARAMETER_EVENTS.name]
     changes: tuple[ParameterChange, ...] = ()
     if contents.messages.get(events_topic):
         _check_type(contents, events_topic, PARAMETER_EVENT_TYPE)
-        changes = parameter_changes([m[2] for m in contents.messages[events_topic]],
-                                    namespace=run_config.get("namespace", ""))
+        try:
+            changes = parameter_changes([m[2] for m in contents.messages[events_topic]],
+                                        namespace=run_config.get("namespace", ""))
+        except ValueError as err:
+            raise _undecodable(bag_dir, events_topic, err) from err
     record.params_text = params_text
     record.stopped_reason = manifest.reason if manifest is not None else ""
     record.metadata = {"backend": Backend.GRAPH.value, **{k: v for k, v in run_config.items()
                                                          if k in ("git_revision", "schema_version", "namespace")}}
-    info = RecordingInfo(path=bag_dir, backend=Backend.GRAPH, schema_version=run_config.get("schema_version", ""),
+    info = RecordingInfo(path=bag_dir, backend=Backend.GRAPH, schema_version=schema_version,
                          git_revision=run_config.get("git_revision", "unrecorded"),
                          message_counts=dict(contents.counts), manifest=manifest, parameter_changes=changes,
                          complete=contents.complete)
     return record, info
+
+
+def _undecodable(bag_dir: Path, topic: str, detail: object) -> RecordingError:
+    """The error of a payload that does not decode as its topic's type (``detail``: which one and why)."""
+    return RecordingError(f"{bag_dir}: topic {topic!r} holds a payload that is not a valid message of its type: "
+                          f"{detail}")
+
+
+def _done_manifest(contents: BagContents, topic: str, bag_dir: Path) -> Manifest | None:
+    """The last done manifest on the sim's step topic (None if there is none: the sim did not finish)."""
+    messages = contents.messages.get(topic, [])
+    if messages:
+        _check_type(contents, topic, DIAGNOSTICS_TYPE)
+    manifest = None
+    for index, (_log_time, _publish_time, payload) in enumerate(messages):
+        try:
+            decoded = decode_manifest(payload)
+        except (BagError, ValueError) as err:
+            raise _undecodable(bag_dir, topic, f"message {index} of {len(messages)}: {err}") from err
+        if decoded is not None:
+            manifest = decoded
+    return manifest
 
 
 def _read_bag(bag_dir: Path, tolerate_truncation: bool) -> tuple[BagContents, dict[str, str]]:
@@ -357,7 +395,7 @@ def parameter_changes(payloads: Sequence[bytes], names: Sequence[str] = TRACKED_
     events of the others.
 
     Decoded with mcap-ros2-support's dynamic decoder from the installed message definition (the text a
-    rosbag2 schema holds).
+    rosbag2 schema holds); ValueError naming the message index for a payload it cannot decode.
     """
     if not payloads:
         return ()
@@ -372,8 +410,12 @@ def parameter_changes(payloads: Sequence[bytes], names: Sequence[str] = TRACKED_
     wanted = set(names)
     own = None if namespace is None else "/" + namespace.strip("/")
     out = []
-    for payload in payloads:
-        event = decode(payload)
+    for index, payload in enumerate(payloads):
+        try:
+            event = decode(payload)
+        except (struct.error, ValueError, IndexError, EOFError) as err:  # what mcap-ros2's CDR reader raises
+            raise ValueError(f"message {index} of {len(payloads)} is not a {PARAMETER_EVENT_TYPE} "
+                             f"({type(err).__name__}: {err})") from err
         if own is not None and (str(event.node).rsplit("/", 1)[0] or "/") != own:
             continue
         stamp_s = int(event.stamp.sec) + int(event.stamp.nanosec) * 1e-9

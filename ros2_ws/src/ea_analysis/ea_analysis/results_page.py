@@ -7,16 +7,21 @@ Inputs (what the sweep hands over):
 
 * ``aggregates``: one dict per (preset, period) with ``preset``, ``period_s``, ``mean_speed_mps``,
   ``max_speed_mps``, ``paired_n`` and, per mode m in (baseline, ea) and metric c in :data:`METRICS`,
-  ``{m}_{c}_mean``, ``{m}_{c}_std``, ``{m}_n``, ``{m}_saturation_fraction_mean``, plus
-  ``improvement_{c}_pct`` / ``_low`` / ``_high`` and ``detectable_{c}_pct``;
-* ``rows`` (per run): ``preset``, ``reference``, ``value``, ``mode``, ``seed``, ``nees_pose_nees_mean``,
-  ``nees_twist_nees_mean``;
-* ``nees``: ``preset``, ``reference``, ``value``, ``mode``, ``runs``, ``pose_nees``, ``twist_nees``,
-  ``pose_in_band``, ``twist_in_band``;
+  ``{m}_{c}_mean``, ``{m}_{c}_std``, ``{m}_n``, ``{m}_stopped`` (flights that stopped early, in the
+  means), ``{m}_saturation_fraction_mean``, plus ``improvement_{c}_pct`` / ``_low`` / ``_high`` and
+  ``detectable_{c}_pct``;
+* ``rows`` (per run): ``name``, ``preset``, ``reference``, ``value``, ``mode``, ``seed``, ``stopped``,
+  ``nees_pose_nees_mean``, ``nees_twist_nees_mean``;
+* ``nees``: ``preset``, ``reference``, ``value``, ``mode``, ``runs``, ``stopped``, ``pose_nees``,
+  ``twist_nees``, ``pose_in_band``, ``twist_in_band``;
 * awareness flights: {(preset, v_y, mode): FlightRecord} (``ea_bringup.record``, e.g. from
   ``ea_analysis.recording.load_recording``) and outcome rows with ``preset``, ``value``, ``mode``,
-  ``duration_s``, ``stopped``, the two :func:`maneuver_demand` keys and ``det_drop``
-  (:func:`det_drop` of the flight's record).
+  ``duration_s``, ``runs``, ``stopped`` (how many of them stopped early), ``stop_reason`` (the first
+  one's), the two :func:`maneuver_demand` keys and ``det_drop`` (:func:`det_drop` of the flight's
+  record, which is the score's ``one_minus_det_sigma_max``).
+
+No flight that diverged or stopped early is hidden in an average: every table counts them per cell
+(``k of n``) under :data:`ea_analysis.statistics.STOPPED_NOTE`, which says the means include them.
 """
 
 from __future__ import annotations
@@ -44,7 +49,7 @@ from ea_model.vectors import D_DET_CORRELATION, SETPOINT_VELOCITY
 from ea_analysis.consistency import ConsistencySummary
 from ea_analysis.metrics import one_minus_det
 from ea_analysis.plotting import MODE_COLOURS
-from ea_analysis.statistics import minimum_detectable_effect
+from ea_analysis.statistics import STOPPED_NOTE, minimum_detectable_effect, stopped_text
 
 if TYPE_CHECKING:
     from ea_bringup.flight_config import FlightConfig
@@ -91,6 +96,16 @@ def _pm(entry: Mapping[str, Any], mode: str, metric: str, scale: float) -> str:
     """'mean ± std' of one mode's metric in an aggregate row."""
     mean, std = entry.get(f"{mode}_{metric}_mean", math.nan), entry.get(f"{mode}_{metric}_std", math.nan)
     return f"{_fmt(mean, scale)} ± {_fmt(std, scale)}"
+
+
+def _stops(entry: Mapping[str, Any], mode: str) -> str:
+    """'k of n': how many of one mode's flights in an aggregate row stopped early."""
+    return stopped_text(int(entry[f"{mode}_stopped"]), int(entry[f"{mode}_n"]))
+
+
+def _both_stops(entry: Mapping[str, Any]) -> str:
+    """'k of n / k of n': baseline's and EA's stopped flights in an aggregate row."""
+    return f"{_stops(entry, 'baseline')} / {_stops(entry, 'ea')}"
 
 
 def rmse_vs_speed_figure(aggregates: Sequence[Mapping[str, Any]], path: Path) -> Path:
@@ -192,14 +207,15 @@ def awareness_statements(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     for preset in sorted({r["preset"] for r in rows}):
         group = sorted((r for r in rows if r["preset"] == preset), key=lambda r: (r["value"], r["mode"]))
         for row in group:
-            outcome = "stopped: " + row["stopped"] if row.get("stopped") else "completed"
+            outcome = (f"{stopped_text(row['stopped'], row['runs'])} flights stopped (first: {row['stop_reason']})"
+                       if row["stopped"] else f"all {row['runs']} flights completed")
             feasible = row["peak_demand_mps2"] <= row["available_mps2"]
             lines.append(
                 f"* {preset}, v_y = {row['value']:g} m/s, {row['mode']}: the step asks up to "
                 f"{row['peak_demand_mps2']:.1f} m/s² sideways, the vehicle can hold {row['available_mps2']:.1f} "
                 f"m/s² at constant altitude ({'feasible' if feasible else 'infeasible: the flight saturates'}); "
                 f"min det Σ̄ = {1.0 - row['det_drop']:.3f}; {outcome}.")
-        completed = [r for r in group if not r.get("stopped")]
+        completed = [r for r in group if not r["stopped"]]
         for mode in ("baseline", "ea"):
             drops = [(r["value"], r["det_drop"]) for r in completed if r["mode"] == mode]
             if len(drops) > 1:
@@ -274,9 +290,11 @@ def statements(aggregates: Sequence[Mapping[str, Any]]) -> list[str]:
                 claim = (f"; the paper reports {reported:+.1f} %, "
                          + ("inside our interval: consistent" if inside else "outside our interval: not reproduced"))
             verdict = ("EA better" if low > 0 else "EA worse" if high < 0 else "no significant difference")
+            stops = (f"; {_stops(entry, 'baseline')} baseline and {_stops(entry, 'ea')} EA flights stopped early "
+                     "(in the means)" if entry["baseline_stopped"] or entry["ea_stopped"] else "")
             lines.append(f"* {entry['preset']}, T = {entry['period_s']:g} s ({entry['mean_speed_mps']:.2f} m/s mean), "
                          f"{COLUMN_TITLES[metric][0]}: {verdict} — improvement {mean:+.2f} % "
-                         f"[{low:+.2f}, {high:+.2f}] (95 % CI, {entry.get('paired_n', 0)} paired seeds){claim}.")
+                         f"[{low:+.2f}, {high:+.2f}] (95 % CI, {entry.get('paired_n', 0)} paired seeds){claim}{stops}.")
     return lines
 
 
@@ -307,8 +325,9 @@ def verdict_lines(aggregates: Sequence[Mapping[str, Any]], preset: str) -> list[
     entries = [a for a in entries if (a["period_s"], "baseline") in paper]
     if not entries:
         return []
-    lines = ["| T [s] | column | mode | ours: mean [95 % CI] | paper | paper inside our CI? |",
-             "|---|---|---|---|---|---|"]
+    lines = [STOPPED_NOTE, "",
+             "| T [s] | column | mode | ours: mean [95 % CI] | stopped | paper | paper inside our CI? |",
+             "|---|---|---|---|---|---|---|"]
     inside_count = {m: 0 for m, *_ in VERDICT_METRICS}
     total = 0
     for entry in entries:
@@ -320,7 +339,8 @@ def verdict_lines(aggregates: Sequence[Mapping[str, Any]], preset: str) -> list[
                 inside_count[metric] += inside
                 total += metric == "trk_pos_rmse_m"
                 lines.append(f"| {entry['period_s']:g} | {title} | {mode} | {_fmt(mean, scale)} [{_fmt(low, scale)}, "
-                             f"{_fmt(high, scale)}] | {_fmt(reported, scale)} | {'yes' if inside else 'no'} |")
+                             f"{_fmt(high, scale)}] | {_stops(entry, mode)} | {_fmt(reported, scale)} | "
+                             f"{'yes' if inside else 'no'} |")
     lines.append("")
     periods = [e["period_s"] for e in entries]
     summary = []
@@ -355,19 +375,24 @@ def verdict_lines(aggregates: Sequence[Mapping[str, Any]], preset: str) -> list[
     return lines + summary
 
 
-def graph_check_lines(checks: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The graph check: flights re-flown through the node graph, and whether every score field was identical."""
+def graph_check_lines(checks: Sequence[Mapping[str, Any]], rows: Sequence[Mapping[str, Any]] = ()) -> list[str]:
+    """The graph check: flights re-flown through the node graph, and whether every score field was identical
+    (``rows``: the sweep's score rows, for whether each core flight stopped early; the graph flight's own
+    ``stopped`` is one of the fields compared)."""
     if not checks:
         return []
+    by_name = {r["name"]: r for r in rows}
     lines = ["## Graph check", "",
              "The sweep flies the ROS-free loop (bit-identical to the node graph, tested). These flights were flown "
              "again through the real node graph (five processes, lockstep, recorded to an MCAP bag) and scored from "
              "the bag; every score field except those only one kind of recording has (path, message counts, "
-             "parameter events, real-time lateness) was compared:", "",
-             "| flight | fields compared | result |", "|---|---|---|"]
+             "parameter events, real-time lateness) was compared:", "", STOPPED_NOTE, "",
+             "| flight | stopped | fields compared | result |", "|---|---|---|---|"]
     for check in checks:
         result = "identical" if not check["differing"] else "differs in " + ", ".join(check["differing"])
-        lines.append(f"| {check['name']} | {check['fields_compared']} | {result} |")
+        core = by_name.get(check["name"])
+        stopped = "—" if core is None else stopped_text(int(bool(core.get("stopped"))), 1)
+        lines.append(f"| {check['name']} | {stopped} | {check['fields_compared']} | {result} |")
     return [*lines, ""]
 
 
@@ -378,8 +403,9 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
                runs_csv: str = "results/runs.csv") -> Path:
     """Render the results page at ``out``.
 
-    ``figures``: ``rmse`` (Path), optional ``nees`` (Path), ``awareness`` (list of Paths) and
-    ``awareness_rows`` (outcome rows, see the module docstring); figure paths must lie under ``out.parent``.
+    ``figures``: ``rmse`` (Path), optional ``nees`` (Path), ``awareness`` (list of Paths), ``awareness_note``
+    (a line under them) and ``awareness_rows`` (outcome rows, see the module docstring); figure paths must lie
+    under ``out.parent``.
     ``checks``: the sweep's graph check entries (name, fields_compared, differing). ``runs_csv``: where the
     page says the per-run numbers are.
     """
@@ -390,7 +416,7 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
               "perceived = estimate vs reference; horizontal = world x–y, vertical = z). EA and baseline flights with "
               "the same seed share every random stream, so improvements are seed-paired "
               "(100 (baseline − EA) / baseline, positive = EA better) with Student-t 95 % intervals.", ""]
-    lines += graph_check_lines(checks)
+    lines += graph_check_lines(checks, rows)
     pairs = sorted({int(a["paired_n"]) for a in aggregates if a.get("paired_n")})
     if pairs:
         n = pairs[0]
@@ -402,10 +428,11 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
                   "true effect would usually be missed, so 'no significant difference' there means 'smaller "
                   "than that, or absent', not 'absent'.", ""]
     for preset in sorted({a["preset"] for a in aggregates}):
-        lines += [f"## Table t:err_1, preset `{preset}`", "",
+        lines += [f"## Table t:err_1, preset `{preset}`", "", STOPPED_NOTE, "",
                   "| T [s] | mean / max speed flown [m/s] | column | baseline (mean ± std) | EA (mean ± std) | "
-                  "improvement [95 % CI] | detectable (80 % power) | paper baseline | paper EA | paper label [m/s] |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "stopped (baseline / EA) | improvement [95 % CI] | detectable (80 % power) | paper baseline | "
+                  "paper EA | paper label [m/s] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for entry in (a for a in aggregates if a["preset"] == preset):
             for metric in METRICS:
                 title, scale = COLUMN_TITLES[metric]
@@ -419,22 +446,25 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
                 lines.append(
                     f"| {entry['period_s']:g} | {entry['mean_speed_mps']:.2f} / {entry['max_speed_mps']:.2f} | "
                     f"{title} | "
-                    f"{_pm(entry, 'baseline', metric, scale)} | {_pm(entry, 'ea', metric, scale)} | {ci} | {power} | "
+                    f"{_pm(entry, 'baseline', metric, scale)} | {_pm(entry, 'ea', metric, scale)} | "
+                    f"{_both_stops(entry)} | {ci} | {power} | "
                     f"{_fmt(pb.get(PAPER_COLUMNS[metric]))} | {_fmt(pe.get(PAPER_COLUMNS[metric]))} | "
                     f"{_fmt(pb.get('velocity_mps'))} |")
             lines.append(
                 f"| {entry['period_s']:g} | | saturated steps | "
                 f"{_fmt(entry.get('baseline_saturation_fraction_mean', math.nan), 100)} % | "
-                f"{_fmt(entry.get('ea_saturation_fraction_mean', math.nan), 100)} % | | | | | |")
+                f"{_fmt(entry.get('ea_saturation_fraction_mean', math.nan), 100)} % | {_both_stops(entry)} | | | | | |")
         lines.append("")
     lines += ["Paper numbers: Table t:err_1 (`ea_model/data/table_tracking_rmse.csv`). The paper's velocity labels "
               "do not follow from its geometry and periods (see README); the speeds above are those flown.", "",
               f"![RMSE vs speed]({figures['rmse'].relative_to(out.parent)})", "",
               "## Estimator consistency (marginal NEES per run, expected 6; per-step 95 % band [1.24, 14.45])", "",
-              "| preset | reference | T or v_y | mode | runs | pose NEES | twist NEES | pose steps in band | "
-              "twist steps in band |", "|---|---|---|---|---|---|---|---|---|"]
+              STOPPED_NOTE, "",
+              "| preset | reference | T or v_y | mode | runs | stopped | pose NEES | twist NEES | pose steps in band | "
+              "twist steps in band |", "|---|---|---|---|---|---|---|---|---|---|"]
     for row in nees:
         lines.append(f"| {row['preset']} | {row['reference']} | {row['value']:g} | {row['mode']} | {row['runs']} | "
+                     f"{stopped_text(row['stopped'], row['runs'])} | "
                      f"{row['pose_nees']:.2f} | {row['twist_nees']:.2f} | {100 * row['pose_in_band']:.0f} % | "
                      f"{100 * row['twist_in_band']:.0f} % |")
     if figures.get("nees"):
@@ -442,12 +472,12 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
                   f"![NEES per run]({figures['nees'].relative_to(out.parent)})"]
     split = [a for a in aggregates if "baseline_trk_horizontal_rmse_m_mean" in a]
     if split:
-        lines += ["", "## Tracking error split (true, world frame) and the perceived error", "",
-                  "| preset | T [s] | mode | horizontal [m] | vertical [m] | perceived x̂ − x_ref [m] |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["", "## Tracking error split (true, world frame) and the perceived error", "", STOPPED_NOTE, "",
+                  "| preset | T [s] | mode | stopped | horizontal [m] | vertical [m] | perceived x̂ − x_ref [m] |",
+                  "|---|---|---|---|---|---|---|"]
         for entry in split:
             for mode in ("baseline", "ea"):
-                lines.append(f"| {entry['preset']} | {entry['period_s']:g} | {mode} | "
+                lines.append(f"| {entry['preset']} | {entry['period_s']:g} | {mode} | {_stops(entry, mode)} | "
                              f"{_pm(entry, mode, 'trk_horizontal_rmse_m', 1.0)} | "
                              f"{_pm(entry, mode, 'trk_vertical_rmse_m', 1.0)} | "
                              f"{_pm(entry, mode, 'perceived_trk_pos_rmse_m', 1.0)} |")
@@ -461,22 +491,26 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
               "noise-free (preset `paper_code`) while the text states 10 Hz fixes with σ ≈ 1.5 m (preset "
               "`paper_text`); the public code's LQR yaw loop is unstable at 1 kHz with the 5 ms actuator lag "
               "and limit-cycles in saturation (see the saturated-steps rows).", ""]
-    if figures.get("awareness"):
+    if figures.get("awareness") or figures.get("awareness_rows"):
         lines += ["## Awareness maneuver (fig:EA_aware_1, fig:EA_2)", "",
                   "Hover, lateral velocity step v_ref,y ∈ {2, 5, 8} m/s for 2 s from t = 2 s (edges smoothed "
                   "over `reference.step_rise_s`), then hover.", ""]
         lines += [f"![awareness]({p.relative_to(out.parent)})" for p in figures["awareness"]]
-        lines += ["", "| preset | v_y [m/s] | mode | flown [s] | peak demanded / holdable lateral accel. [m/s²] | "
-                  "max det Σ̄ drop (1 − min det Σ̄) | outcome |",
-                  "|---|---|---|---|---|---|---|"]
+        if figures.get("awareness_note"):
+            lines += ["", figures["awareness_note"]]
+        lines += ["", STOPPED_NOTE, "",
+                  "| preset | v_y [m/s] | mode | stopped | flown [s] | peak demanded / holdable lateral accel. "
+                  "[m/s²] | max det Σ̄ drop (1 − min det Σ̄) | first stop |",
+                  "|---|---|---|---|---|---|---|---|"]
         rows = sorted(figures.get("awareness_rows", []), key=lambda r: (r["preset"], r["value"], r["mode"]))
         for row in rows:
-            outcome = row.get("stopped") or "completed"
-            lines.append(f"| {row['preset']} | {row['value']:g} | {row['mode']} | {row['duration_s']:.2f} | "
+            lines.append(f"| {row['preset']} | {row['value']:g} | {row['mode']} | "
+                         f"{stopped_text(row['stopped'], row['runs'])} | {row['duration_s']:.2f} | "
                          f"{row.get('peak_demand_mps2', math.nan):.1f} / {row.get('available_mps2', math.nan):.1f} | "
-                         f"{row.get('det_drop', float('nan')):.3f} | {outcome} |")
+                         f"{row.get('det_drop', float('nan')):.3f} | {row['stop_reason'] or '—'} |")
         lines += ["", "What this shows (generated from the rows above):", ""]
         lines += awareness_statements([r for r in rows if "peak_demand_mps2" in r])
         lines.append("")
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
     return out

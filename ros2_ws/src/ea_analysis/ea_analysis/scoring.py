@@ -55,7 +55,7 @@ from ea_analysis.recording import RecordingError, RecordingInfo, read_recording,
 
 #: Score fields only one kind of recording has: excluded when a graph run's score is compared with the core's.
 RECORDING_SPECIFIC_FIELDS = ("bag", "recording", "backend", "schema_version", "message_counts", "parameter_events",
-                             "late_steps", "max_lag_s")
+                             "late_steps", "max_lag_s", "skipped_control_steps", "p99_lag_s")
 #: The fields a recording's reader may supply through ``score_record(..., extras=...)`` (what a bare
 #: FlightRecord cannot know), plus ``warnings`` (the reader's own, listed first).
 RECORDING_FIELDS = (*RECORDING_SPECIFIC_FIELDS, "control_steps", "real_time", "warnings")
@@ -114,6 +114,8 @@ def recording_fields(record: FlightRecord, info: RecordingInfo) -> dict[str, Any
                              for c in info.parameter_changes],
         "late_steps": manifest.late_steps if manifest is not None else 0,
         "max_lag_s": manifest.max_lag_s if manifest is not None else 0.0,
+        "skipped_control_steps": manifest.skipped_control_steps if manifest is not None else 0,
+        "p99_lag_s": manifest.p99_lag_s if manifest is not None else 0.0,
         "control_steps": manifest.control_steps if manifest is not None else len(record),
         "real_time": manifest.real_time if manifest is not None else False,
         "warnings": warnings,
@@ -182,6 +184,8 @@ def score_record(record: FlightRecord, skip_s: float = 0.0, *, extras: Mapping[s
         "schema_version": fields["schema_version"],
         "late_steps": int(fields["late_steps"]),
         "max_lag_s": float(fields["max_lag_s"]),
+        "skipped_control_steps": int(fields["skipped_control_steps"]),
+        "p99_lag_s": float(fields["p99_lag_s"]),
         "control_steps": int(fields["control_steps"]),
         "real_time": bool(fields["real_time"]),
     }
@@ -303,7 +307,9 @@ def score_warnings(score: Mapping[str, Any]) -> list[str]:
     late, control = int(score.get("late_steps") or 0), int(score.get("control_steps") or 0)
     if late > 0:
         share = f" ({100.0 * late / control:.2f} %)" if control else ""
-        out.append(f"real time: {late} of {control} control steps late{share}, largest lag "
+        out.append(f"real time: {late} of {control} control steps late{share}, "
+                   f"{int(score.get('skipped_control_steps') or 0)} skipped, command latency p99 "
+                   f"{1e3 * float(score.get('p99_lag_s') or 0.0):.1f} ms, largest "
                    f"{1e3 * float(score.get('max_lag_s') or 0.0):.1f} ms")
     if score.get("samples") and score.get("max_load_factor") is None:
         out.append("no delivered wrench recorded (u_act unknown): max_load_factor is null")
@@ -315,7 +321,8 @@ def _default_fields(record: FlightRecord) -> dict[str, Any]:
     return {"bag": None, "recording": None, "backend": record.metadata.get("backend", Backend.CORE.value),
             "schema_version": record.metadata.get("schema_version", str(RECORD_SCHEMA_VERSION)),
             "message_counts": None, "parameter_events": [], "late_steps": 0, "max_lag_s": 0.0,
-            "control_steps": len(record), "real_time": False, "warnings": []}
+            "skipped_control_steps": 0, "p99_lag_s": 0.0, "control_steps": len(record), "real_time": False,
+            "warnings": []}
 
 
 def _name(record: FlightRecord, extras: Mapping[str, Any] | None) -> str:

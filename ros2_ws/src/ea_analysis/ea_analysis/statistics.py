@@ -1,15 +1,18 @@
-"""Statistics of repeated flights: means over seeds and paired confidence intervals (ROS-free).
+"""Statistics of repeated flights: means over seeds, paired confidence intervals, early stops (ROS-free).
 
 The paper reports single runs; we report distributions. EA and baseline flights with the same seed
-share every random stream, so their difference is a paired comparison.
+share every random stream, so their difference is a paired comparison. A flight that diverged or
+stopped early is never hidden in an average: every table of the generated pages counts them per cell
+(:func:`stopped_count`, :func:`stopped_text`) under the line :data:`STOPPED_NOTE`.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -98,3 +101,20 @@ def minimum_detectable_effect(n: int, power: float = 0.8, alpha: float = 0.05) -
     from scipy.optimize import brentq
 
     return float(brentq(lambda d: paired_t_power(d, n, alpha) - power, 1e-6, 100.0, xtol=1e-12))
+
+
+# ------------------------------------------------------------------------------------ flights that stopped early
+
+STOPPED_NOTE = ("Flights that diverged or stopped early stay in every mean, spread and interval of the table below, "
+                "each scored over the part it flew; its 'stopped' column counts them per cell (k of n flights).")
+"""The line above every table of a generated page: whether its means include the stopped flights (they do)."""
+
+
+def stopped_count(runs: Iterable[Mapping[str, Any]]) -> int:
+    """How many of the score rows ``runs`` stopped early (diverged or otherwise: a non-empty ``stopped`` reason)."""
+    return sum(1 for run in runs if run.get("stopped"))
+
+
+def stopped_text(stopped: int, total: int) -> str:
+    """'k of n': the cell of a table's 'stopped' column."""
+    return f"{stopped} of {total}"

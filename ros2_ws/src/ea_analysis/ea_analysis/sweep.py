@@ -3,9 +3,10 @@
 A :class:`Job` is one flight: preset, reference (lemniscate period or lateral-step velocity), mode,
 seed, duration and optional parameter overrides (for studies). :func:`plan` lists a sweep's jobs;
 :func:`aggregate` turns the score rows of finished jobs into per-(preset, period) tables: mean ± std
-per mode and the seed-paired relative improvement of EA over baseline with its Student-t interval
-and the smallest effect the seeds detect with 80 % power. Running the jobs is
-:mod:`ea_analysis.sweep_runner`'s business.
+per mode (flights that stopped early included, and counted: ``{mode}_stopped``) and the seed-paired
+relative improvement of EA over baseline with its Student-t interval and the smallest effect the seeds
+detect with 80 % power. :func:`read_csv` reads a committed ``runs.csv`` back into such rows (the
+pages-only rebuild). Running the jobs is :mod:`ea_analysis.sweep_runner`'s business.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +27,7 @@ from ea_analysis.statistics import (
     minimum_detectable_effect,
     relative_improvement_interval,
     relative_improvements,
+    stopped_count,
 )
 
 PAPER_PERIODS = (46.3, 30.0, 20.0, 15.0, 10.0)
@@ -116,6 +119,45 @@ def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     return path
 
 
+#: Columns of a runs CSV that hold text, kept as written ('' included); :func:`read_csv` parses the others.
+TEXT_FIELDS = frozenset({"bag", "preset", "mode", "configured_mode", "reference", "stopped", "git_revision",
+                         "recording", "backend", "name", "label"})
+_INTEGER = re.compile(r"[+-]?\d+")
+
+
+def _parsed(key: str, text: str) -> Any:
+    """One CSV cell back as :func:`write_csv` got it: text columns as they are; JSON lists and dicts; True and
+    False; integers; floats (``repr`` round trip, exact); '' as None; anything else as text."""
+    if key in TEXT_FIELDS:
+        return text
+    if text == "":
+        return None
+    if text[0] in "[{":
+        return json.loads(text)
+    if text in ("True", "False"):
+        return text == "True"
+    if _INTEGER.fullmatch(text):
+        return int(text)
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_csv(path: Path) -> list[dict[str, Any]]:
+    """The rows of a CSV written by :func:`write_csv` (a committed ``runs.csv``), with their types restored, so
+    that aggregating them gives what aggregating the score rows gave (floats round-trip exactly)."""
+    with open(path, newline="") as handle:
+        return [{key: _parsed(key, text) for key, text in row.items()} for row in csv.DictReader(handle)]
+
+
+def job_of(row: Mapping[str, Any]) -> Job:
+    """The :class:`Job` a result row was flown for (its own columns, see :meth:`Job.row`)."""
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in dict(row.get("overrides") or {}).items()}
+    return Job(str(row["preset"]), str(row["reference"]), float(row["value"]), str(row["mode"]), int(row["seed"]),
+               float(row["planned_duration_s"]), tuple(sorted(overrides.items())), str(row.get("label") or ""))
+
+
 def _values(runs: Sequence[Mapping[str, Any]], metric: str) -> list[float]:
     return [math.nan if r.get(metric) is None else float(r[metric]) for r in runs]
 
@@ -132,7 +174,8 @@ def compare_modes(group: Sequence[Mapping[str, Any]], metrics: Sequence[str] = M
     by_mode = {m: sorted((r for r in group if r["mode"] == m), key=lambda r: r["seed"]) for m in ("baseline", "ea")}
     for mode, runs in by_mode.items():
         entry[f"{mode}_n"] = len(runs)
-        entry[f"{mode}_diverged"] = sum(1 for r in runs if r.get("stopped"))
+        entry[f"{mode}_stopped"] = stopped_count(runs)  # diverged or stopped early: counted, and in the means
+        entry[f"{mode}_stop_reason"] = next((str(r["stopped"]) for r in runs if r.get("stopped")), "")
         for metric in (*metrics, "saturation_fraction"):
             values = _values(runs, metric)
             entry[f"{mode}_{metric}_mean"] = float(np.mean(values)) if values else math.nan
@@ -172,7 +215,8 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
 
 def nees_table(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Per (preset, reference, value, mode): mean marginal NEES over runs (expected 6) and in-band fractions."""
+    """Per (preset, reference, value, mode): mean marginal NEES over runs (expected 6) and in-band fractions; the
+    runs that stopped early are in the means and counted (``stopped``)."""
     out = []
     keys = sorted({(r["preset"], r["reference"], r["value"], r["mode"]) for r in rows
                    if r.get("nees_pose_nees_mean") is not None})
@@ -182,6 +226,7 @@ def nees_table(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         pose = mean_interval([r["nees_pose_nees_mean"] for r in group])
         twist = mean_interval([r["nees_twist_nees_mean"] for r in group])
         out.append({"preset": preset, "reference": reference, "value": value, "mode": mode, "runs": len(group),
+                    "stopped": stopped_count(group),
                     "pose_nees": pose.mean, "twist_nees": twist.mean,
                     "pose_in_band": float(np.mean([r["nees_pose_in_band"] for r in group])),
                     "twist_in_band": float(np.mean([r["nees_twist_in_band"] for r in group]))})

@@ -196,13 +196,16 @@ def test_statements_agree_with_the_csv(study: tuple[StudyOptions, str]) -> None:
             len(rows), verdicts.count("better"), verdicts.count("worse"), verdicts.count("same")]
     table = [line.split(" | ") for line in findings if line.startswith(("| sensor |", "| observer |"))]
     assert table
-    for source, perturbation, state, total, better, worse, same, _changes in table:
+    for source, perturbation, state, total, stops, better, worse, same, _changes in table:
         rows = [r for r in vs_model.values() if (r["source"], r["perturbation"], r["state_source"]) ==
                 (source.lstrip("| "), perturbation, state)]
         verdicts = [sign_verdict(float(r["vs_model_trk_pos_rmse_m_low"]), float(r["vs_model_trk_pos_rmse_m_high"]))
                     for r in rows]
         assert [int(total), int(better), int(worse), int(same)] == [
             len(rows), verdicts.count("better"), verdicts.count("worse"), verdicts.count("same")]
+        flights = sum(int(r["paired_n"]) for r in rows)
+        assert stops == (f"{sum(int(r['stopped']) for r in rows)} of {flights} / "
+                         f"{sum(int(r['model_stopped']) for r in rows)} of {flights}")
     (ea_summary,) = [m for m in map(EA_SUMMARY.match, findings) if m]
     verdicts = [sign_verdict(float(r["improvement_trk_pos_rmse_m_low"]), float(r["improvement_trk_pos_rmse_m_high"]))
                 for r in cells.values()]

@@ -69,7 +69,7 @@ REQUIRED = ("bag", "preset", "overrides", "seed", "mode", "configured_mode", "re
             "sigma_rho_ww_mean", "sigma_rho_ww_max", "one_minus_det_sigma_mean", "one_minus_det_sigma_max",
             "ea_change_thrust_rms_n", "ea_change_thrust_max_n", "ea_change_tau_x_rms_nm", "ea_change_tau_z_max_nm",
             "thrust_capped_fraction", "recording", "backend", "schema_version", "late_steps", "max_lag_s",
-            "control_steps", "real_time", "warnings")
+            "skipped_control_steps", "p99_lag_s", "control_steps", "real_time", "warnings")
 SEGMENT_KEYS = ("mode", "from_s", "to_s", "samples", "est_pos_rmse_m", "trk_pos_rmse_m", "trk_yaw_rmse_deg")
 
 
@@ -197,14 +197,16 @@ def test_warnings_extras_and_json() -> None:
     record = _synthetic("EEEE")
     record.stopped_reason = "diverged at t = 0.030 s"
     score = score_record(record, extras={"late_steps": 12, "control_steps": 20000, "max_lag_s": 0.0034,
+                                         "skipped_control_steps": 5, "p99_lag_s": 0.0011,
                                          "real_time": True, "backend": "graph"})
     assert score["warnings"] == ["flight stopped early: diverged at t = 0.030 s",
-                                 "real time: 12 of 20000 control steps late (0.06 %), largest lag 3.4 ms",
+                                 "real time: 12 of 20000 control steps late (0.06 %), 5 skipped, command latency "
+                                 "p99 1.1 ms, largest 3.4 ms",
                                  "no delivered wrench recorded (u_act unknown): max_load_factor is null"]
     assert score["stopped"] == "diverged at t = 0.030 s" and score["real_time"] is True
     plain = score_record(record)
-    assert (plain["backend"], plain["late_steps"], plain["max_lag_s"], plain["control_steps"], plain["real_time"]) == (
-        "core", 0, 0.0, 4, False)
+    assert (plain["backend"], plain["late_steps"], plain["max_lag_s"], plain["control_steps"], plain["real_time"],
+            plain["skipped_control_steps"], plain["p99_lag_s"]) == ("core", 0, 0.0, 4, False, 0, 0.0)
     assert plain["message_counts"] is None and plain["parameter_events"] == [] and plain["bag"] is None
     assert plain["mean_nees"] is None and plain["max_load_factor"] is None  # u_act NaN → null, not NaN
     json.dumps(plain, allow_nan=False)

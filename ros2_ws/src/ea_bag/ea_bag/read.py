@@ -42,7 +42,7 @@ __all__ = [
     "topic_message_counts",
 ]
 
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_METADATA = 0x03, 0x04, 0x05, 0x0C
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_METADATA = 0x03, 0x04, 0x05, 0x06, 0x0C
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
 _CHANNEL_ID = struct.Struct("<H")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
@@ -277,16 +277,37 @@ class _Pass:
         wanted_ids = {cid for cid, topic in self.topic_of.items() if topic in self.messages}
         if not wanted_ids:
             return
+        already = {topic: len(items) for topic, items in self.messages.items()}  # from earlier files
         for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             offsets = index.message_index_offsets
             if offsets and wanted_ids.isdisjoint(offsets):
                 continue  # without message indexes, membership is unknown: read the chunk
-            stream.seek(index.chunk_start_offset + _RECORD_HEAD.size)
-            chunk = Chunk.read(ReadDataStream(stream))
+            where = f"chunk at offset {index.chunk_start_offset}"
+            stream.seek(index.chunk_start_offset)
+            opcode, length = _RECORD_HEAD.unpack(stream.read(_RECORD_HEAD.size))
+            if opcode != _OP_CHUNK or _RECORD_HEAD.size + length != index.chunk_length:
+                raise BagError(f"{where}: the chunk index points at a record with opcode 0x{opcode:02x} of {length} "
+                               f"bytes, not at its chunk (opcode 0x{_OP_CHUNK:02x}, "
+                               f"{index.chunk_length - _RECORD_HEAD.size} bytes)")
             try:
+                try:
+                    chunk = Chunk.read(ReadDataStream(stream))
+                except _UNREADABLE as err:
+                    raise BagError(f"malformed chunk record ({type(err).__name__}: {err})") from err
+                if (chunk.compression, chunk.uncompressed_size) != (index.compression, index.uncompressed_size):
+                    raise BagError(f"compression {chunk.compression!r}, {chunk.uncompressed_size} bytes "
+                                   f"uncompressed; its index says {index.compression!r}, {index.uncompressed_size}")
                 self.scan_chunk(self.chunk_records(chunk), count=False)
-            except BagError as err:
-                raise BagError(f"chunk at offset {index.chunk_start_offset}: {err}") from err
+            except _UNREADABLE as err:
+                raise BagError(f"{where}: {err}") from err
+        stated: Counter[str] = Counter()  # a chunk missing from the index would otherwise be lost silently
+        for cid in wanted_ids & set(statistics.channel_message_counts):
+            stated[self.topic_of[cid]] += statistics.channel_message_counts[cid]
+        for topic, n in sorted(stated.items()):
+            found = len(self.messages[topic]) - already[topic]
+            if found != n:
+                raise BagError(f"topic {topic!r}: its chunks hold {found} messages, the summary's statistics "
+                               f"count {n}")
 
     def read_linear(self, stream: BinaryIO, *, strict: bool) -> bool:
         """Every record in file order (counting messages); True if the footer was reached.

@@ -1,7 +1,8 @@
 """Tests for ea_bag (ported from ea_bringup.bag's tests): rosbag2 Jazzy MCAP bags, read back by mcap-ros2 and
 by rosbags.
 
-No DDS and no ROS context: only rclpy.serialization and the generated message classes are used.
+No DDS and no ROS context: only rclpy.serialization and the generated message classes are used. Write and read
+rates are a benchmark, not a test: ``bench_extra.bag_figures`` in scripts/bench_extra.py.
 """
 
 from __future__ import annotations
@@ -9,11 +10,9 @@ from __future__ import annotations
 import array
 import contextlib
 import dataclasses
-import json
 import os
 import shutil
 import struct
-import time
 from pathlib import Path
 
 import numpy as np
@@ -826,50 +825,6 @@ def test_recover_intact_bag_keeps_everything(tmp_path, sample_bag):
     a = [(t, ty, lt, plain(m)) for t, ty, lt, m in read_bag(bag_dir)]
     b = [(t, ty, lt, plain(m)) for t, ty, lt, m in read_bag(copy)]
     assert a == b
-
-
-# ---------------------------------------------------------------------------------------------------
-# Figures (printed, not asserted)
-# ---------------------------------------------------------------------------------------------------
-
-
-def test_size_and_throughput_figures(tmp_path, sample_bag):
-    n = 5000
-    msgs = [make_messages(i, T0 + i * 4_000_000)["/odom"] for i in range(n)]  # all distinct
-    start = time.perf_counter()
-    with BagWriter(tmp_path / "perf_obj") as writer:
-        writer.add_topic("/odom", "nav_msgs/msg/Odometry")
-        for i, msg in enumerate(msgs):
-            writer.write("/odom", msg, T0 + i * 4_000_000)
-    t_obj = time.perf_counter() - start
-    payload = [serialize_message(m) for m in msgs]
-    start = time.perf_counter()
-    with BagWriter(tmp_path / "perf_raw") as writer:
-        writer.add_topic("/odom", "nav_msgs/msg/Odometry")
-        for i, data in enumerate(payload):
-            writer.write("/odom", data, T0 + i * 4_000_000)
-    t_raw = time.perf_counter() - start
-    size = (tmp_path / "perf_obj" / "perf_obj_0.mcap").stat().st_size
-    start = time.perf_counter()
-    n_read = sum(1 for _ in read_bag(tmp_path / "perf_obj"))
-    t_read = time.perf_counter() - start
-    sample_dir, written = sample_bag
-    sample_n = sum(len(v) for v in written.values())
-    print(
-        json.dumps(
-            {
-                "odometry_cdr_bytes": len(canonical_cdr("nav_msgs/msg/Odometry", payload[0])),
-                "odometry_file_bytes_per_message_zstd": round(size / n, 1),
-                "mixed_7_topic_file_bytes_per_message": round(
-                    (sample_dir / "sample_run_0.mcap").stat().st_size / sample_n, 1
-                ),
-                "write_msgs_per_s_rclpy_objects": round(n / t_obj),
-                "write_MB_per_s_rclpy_objects": round(n * len(payload[0]) / t_obj / 1e6, 1),
-                "write_msgs_per_s_cdr_bytes": round(n / t_raw),
-                "read_decode_msgs_per_s": round(n_read / t_read),
-            }
-        )
-    )
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -1,18 +1,28 @@
-"""Can the vehicle fly this reference? Peak demands of the reference against what the rotors can give.
+"""Can the vehicle fly this reference? Peak demands of the reference against what the actuators can give.
 
 Checked before a flight starts (``run.py``): over the whole reference (sampled at every physics step)
-* collective thrust m |a + g e_z| against all four rotors at Ω_max, 4 k_T Ω_max²;
+* collective thrust m |a + g e_z| against the most the actuators deliver (``vehicle.saturation``: all
+  four rotors at Ω_max, 4 k_T Ω_max², or the top of the wrench box's ``box_thrust_range``);
 * its vertical part m |a_z + g| against the same (beyond it the vehicle cannot hold its altitude);
+* downward acceleration -a_z against what the least thrust gives, g - T_min / m (T_min = 0 for the
+  rotors, the bottom of ``box_thrust_range`` for the wrench box);
 * tilt, the angle of a + g e_z from the vertical, against the tilt at which full thrust still holds
-  the altitude, acos(m g / 4 k_T Ω_max²);
-* body angular acceleration per axis against what the rotors give at hover thrust (two rotors at
-  Ω_max, the other two with the rest of m g; yaw through the rotor drag torques).
+  the altitude, acos(m g / T_max,collective);
+* body angular acceleration per axis against what the plant's own saturation
+  (:func:`ea_model.mixer.saturate_wrench`) delivers at hover thrust, over the inertia: with
+  ``rotor``, two rotors at Ω_max and the other two with the rest of m g (yaw through the rotor drag
+  torques); with ``wrench_box``, the box's torque limits ``box_torque_limit`` / J.
 A demand above its limit is *infeasible*: the run warns, naming the quantity, the demand and the
 limit (the flatness law's thrust cap then trades lateral acceleration for lift, so the vehicle lags
 the reference but stays upright). A demand above twice its limit is refused unless the user allows
-it — except collective thrust and tilt, whose excess the thrust cap absorbs: those refuse only
-through their vertical part, since a vehicle that cannot hold its altitude falls. The paper's own
-experiments (the T = 10 s lemniscate's yaw demand, the 5 and 8 m/s awareness steps) warn and fly.
+it, on the quantities whose excess nothing absorbs: the vertical ones (vertical thrust, downward
+acceleration), since a vehicle that cannot hold its altitude falls (and at zero thrust the rotors
+have no torque left). Collective thrust and tilt only warn: the thrust cap absorbs their excess.
+Angular acceleration only warns: the saturation never trades lift for torque (``rotor``: thrust
+first, then roll/pitch, then yaw; ``wrench_box``: each component clipped on its own), so a torque
+the actuators cannot give costs attitude lag, not altitude. The paper's own experiments (the
+T = 10 s lemniscate's yaw demand, the 5 and 8 m/s awareness steps, whose C^4 edges ask up to 5.4x
+the roll authority) warn and fly.
 """
 
 from __future__ import annotations
@@ -21,12 +31,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from ea_model.mixer import saturate_wrench
 from ea_model.params import VehicleParams
+from ea_model.vocabulary import Saturation
 from ea_reference.reference import make_reference
 
 from ea_bringup.flight_config import FlightConfig
 
 REFUSE_FACTOR = 2.0
+_TORQUE_PROBE_FACTOR = 1e3
+"""The asked torque is this many times any torque the actuators could give: it always saturates."""
 
 
 @dataclass(frozen=True)
@@ -38,7 +52,7 @@ class Demand:
     demand: float
     limit: float
     at_s: float
-    refusable: bool = True  # False: the controller's thrust cap absorbs the excess
+    refusable: bool = True  # False: the thrust cap or the saturation's priority absorbs the excess
 
     @property
     def ratio(self) -> float:
@@ -62,18 +76,34 @@ class Demand:
 
 
 def angular_acceleration_limits(params: VehicleParams) -> np.ndarray:
-    """Largest |ω̇| per body axis at hover thrust: two rotors at Ω_max, the others share the rest of m g."""
-    upper = params.max_rotor_thrust
-    collective = params.hover_thrust
-    high = min(upper, collective / 2.0)
-    low = max(collective - 2.0 * high, 0.0) / 2.0
-    allocation = params.allocation
+    """Largest |ω̇| per body axis at hover thrust: the torque the plant's saturation delivers, over J.
+
+    The torque is asked of :func:`ea_model.mixer.saturate_wrench` itself (the one model of what the
+    actuators give, ``vehicle.saturation`` included): a far too large torque about one axis, both signs,
+    at hover thrust; what comes back is that axis's authority. With ``rotor`` saturation (thrust first,
+    then roll/pitch, then yaw) that is two rotors at Ω_max and the other two with the rest of m g;
+    with ``wrench_box`` it is ``box_torque_limit``. J ω̇ = τ (the ω̇ rows of eq:x_dot_big),
+    gyroscopic and damping terms neglected (a bound on the torque, not a simulation of the flight).
+    """
+    probe = _TORQUE_PROBE_FACTOR * max(params.max_collective_thrust * params.arm_length,
+                                       max(params.box_torque_limit))
     limits = np.empty(3)
     for axis in range(3):
-        row = allocation[axis + 1]
-        thrusts = np.where(row > 0.0, high, low)
-        limits[axis] = float(row @ thrusts) / params.inertia[axis]
+        delivered = []
+        for sign in (1.0, -1.0):
+            wrench = np.zeros(4)
+            wrench[0] = params.hover_thrust
+            wrench[axis + 1] = sign * probe
+            delivered.append(abs(float(saturate_wrench(wrench, params)[axis + 1])))
+        limits[axis] = min(delivered) / params.inertia[axis]
     return limits
+
+
+def thrust_range(params: VehicleParams) -> tuple[float, float]:
+    """(least, most) collective thrust the actuators deliver [N]: the rotors' [0, 4 k_T Ω_max²] or the box's range."""
+    if params.saturation == Saturation.WRENCH_BOX:
+        return float(params.box_thrust_range[0]), params.max_collective_thrust
+    return 0.0, params.max_collective_thrust
 
 
 def reference_demands(config: FlightConfig, duration_s: float) -> list[Demand]:
@@ -86,17 +116,20 @@ def reference_demands(config: FlightConfig, duration_s: float) -> list[Demand]:
     thrust = params.mass * np.linalg.norm(specific, axis=1)
     vertical = params.mass * np.abs(specific[:, 2])
     tilt = np.degrees(np.arccos(np.clip(specific[:, 2] / np.maximum(np.linalg.norm(specific, axis=1), 1e-12), -1, 1)))
-    full = params.max_collective_thrust
+    least, full = thrust_range(params)
     tilt_limit = math.degrees(math.acos(min(params.hover_thrust / full, 1.0)))
+    descent_limit = max(params.gravity - least / params.mass, 0.0)
     demands = [
         _peak("collective thrust", "N", thrust, full, times, refusable=False),
         _peak("vertical thrust", "N", vertical, full, times),
+        _peak("downward acceleration", "m/s^2", np.maximum(-samples.acceleration[:, 2], 0.0), descent_limit, times),
         _peak("tilt", "deg", tilt, tilt_limit, times, refusable=False),
     ]
     limits = angular_acceleration_limits(params)
     for axis, name in enumerate(("roll", "pitch", "yaw")):
         demands.append(_peak(f"{name} angular acceleration", "rad/s^2",
-                             np.abs(samples.body_angular_acceleration[:, axis]), float(limits[axis]), times))
+                             np.abs(samples.body_angular_acceleration[:, axis]), float(limits[axis]), times,
+                             refusable=False))
     return demands
 
 

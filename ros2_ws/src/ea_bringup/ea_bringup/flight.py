@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ea_model.vocabulary import Backend, Mode
+from ea_ros.protocol import Progress
 from ea_ros.topics import Role
 
 from ea_bringup.flight_config import FlightConfig, params_file_text, with_duration
@@ -61,7 +62,7 @@ def fly(
     ``domain_id`` (graph): ROS_DOMAIN_ID of the run (default $ROS_DOMAIN_ID or 42). ``real_time``,
     ``floor``, ``namespace`` and ``roles`` are graph options; ``mode_schedule`` [(t, mode)] is a core
     option (in the graph, modes are switched through the controller's parameter services).
-    ``progress(step, steps, wall_s, late_steps, max_lag_s)`` is called about once per wall second.
+    ``progress(Progress)`` (ea_ros.protocol) is called about once per wall second.
     """
     backend = Backend(backend)
     config = with_duration(config, duration_s)
@@ -85,7 +86,7 @@ def fly(
         now = time.monotonic()
         if progress is not None and now - last_report[0] >= 1.0:
             last_report[0] = now
-            progress(k, total, now - start, 0, 0.0)
+            progress(Progress(k, total, now - start, 0, 0.0, sim_s=k * config.settings.dt))
 
     from ea_bringup.closed_loop import run_closed_loop
 
@@ -93,7 +94,8 @@ def fly(
     record = run_closed_loop(config, None, mode_schedule, progress=report)
     record.metadata.update({"backend": Backend.CORE.value, "git_revision": git_revision or _revision()})
     if progress is not None:
-        progress(len(record) * config.controller.period_steps, steps, time.monotonic() - start, 0, 0.0)
+        flown = len(record) * config.controller.period_steps
+        progress(Progress(flown, steps, time.monotonic() - start, 0, 0.0, sim_s=flown * config.settings.dt))
     recording = None
     if target is not None:
         (target / "params.yaml").write_text(params_file_text(config))

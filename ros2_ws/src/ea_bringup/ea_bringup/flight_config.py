@@ -184,6 +184,20 @@ def parse_override(text: str) -> tuple[str, Any]:
     return name.strip(), yaml.safe_load(value)
 
 
+def check_override(name: str, value: Any, known: Mapping[str, Any]) -> None:
+    """Refuse an override whose name the schema ``known`` does not define, naming it and the close matches.
+
+    A node prefix (``ea_controller.controller.mode``) is refused with the reason: one flight
+    configuration is shared by every node and by the core backend, so no parameter applies to one node.
+    """
+    source = f"override {name}:={value!r}"
+    node, _, rest = name.partition(".")
+    if name not in known and rest in known:
+        raise ConfigError(f"{source}: a node prefix ('{node}.') is not allowed: one flight configuration is shared "
+                          f"by every node and by the core backend; set '{rest}' (it applies to every node)")
+    check_known([name], known, source)
+
+
 def initial_conditions(flat: Mapping[str, Any], source: str) -> dict[str, Any]:
     """``initial.state`` and ``initial.command`` for a flight: the reference state at t = 0, and the wrench
     the rotors deliver then (sim.initial_command: the reference's collective thrust, m g, or zero)."""
@@ -211,7 +225,7 @@ def flight_config(preset: str = "paper_text", overrides: Mapping[str, Any] | Seq
     items = overrides.items() if isinstance(overrides, Mapping) else (parse_override(o) for o in overrides)
     explicit = {}
     for name, value in items:
-        check_known([name], known, f"override {name}:={value!r}")
+        check_override(name, value, known)
         explicit[name] = value
     source = f"{path}" + (" (with overrides)" if explicit else "")
     flat.update(explicit)

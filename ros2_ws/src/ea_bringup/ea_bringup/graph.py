@@ -9,7 +9,8 @@ simulation time), and supervises them: the first child that exits non-zero stops
 Children are always terminated, then killed, by PID: no orphans. The expected subscriber counts
 each publisher waits for come from the topics table (``ea_ros.topics``).
 Output: ``out_dir/params.yaml``, ``out_dir/logs/<node>.log``, ``out_dir/pids.json`` (node → PID),
-``out_dir/progress`` (the sim's progress line) and the bag ``out_dir/bag``.
+``out_dir/progress`` (the sim's progress line), in real time ``out_dir/command_latency.csv`` (the latency
+of every control instant) and the bag ``out_dir/bag``.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from ea_model.vocabulary import StateSource, XdotSource
+from ea_ros.protocol import Progress, parse_progress
 from ea_ros.topics import SIM_TIME_ROLES, Role, controller_inputs, expected_subscribers
 
 from ea_bringup.flight_config import FlightConfig, params_file_text
@@ -43,8 +45,8 @@ ALL_ROLES = (Role.RECORDER, Role.SIM, Role.ESTIMATOR, Role.REFERENCE, Role.CONTR
 #: Largest ROS_DOMAIN_ID Fast DDS accepts with the default port base (7400 + 250 id + offsets ≤ 65535).
 MAX_DOMAIN_ID = 232
 
-ProgressCallback = Callable[[int, int, float, int, float], None]
-"""progress(step, steps, wall_s, late_steps, max_lag_s), about once per wall second."""
+ProgressCallback = Callable[[Progress], None]
+"""progress(Progress), about once per wall second (the sim's progress file, ea_ros.protocol.Progress)."""
 
 
 class GraphError(RuntimeError):
@@ -167,7 +169,7 @@ def stop_processes(procs: Mapping[str, subprocess.Popen[bytes]], grace_s: float 
 #: ahead) runs at a lower CPU priority, so that on a small machine the sim → estimator → controller → sim
 #: chain gets the cores when it needs them. (Not the recorder: it takes 4 messages per physics step, and at
 #: a lower priority more commands were late, 20 of 2000 against 6 in one 20 s trial each.)
-OFF_CRITICAL_PATH = (Role.REFERENCE,)
+OFF_CRITICAL_PATH = (Role.REFERENCE, Role.RECORDER)
 OFF_CRITICAL_PATH_NICENESS = 10
 
 
@@ -177,12 +179,11 @@ def default_out_dir(label: str, root: Path | None = None) -> Path:
     return base / f"{_dt.datetime.now().strftime('%Y%m%d_%H%M%S')}_{label}"
 
 
-def read_progress(path: Path) -> tuple[int, int, float, int, float] | None:
-    """The sim's progress file (``EA_PROGRESS_FILE``): (step, steps, wall_s, late, max_lag_s), None before the first."""
+def read_progress(path: Path) -> Progress | None:
+    """The sim's progress file (``EA_PROGRESS_FILE``); None before the first line."""
     try:
-        step, steps, wall, late, lag = path.read_text().split()
-        return int(step), int(steps), float(wall), int(late), float(lag)
-    except (OSError, ValueError):
+        return parse_progress(path.read_text())
+    except OSError:
         return None
 
 
@@ -228,6 +229,8 @@ def run_graph(
     env["EA_PARAMETER_EVENT_SUBSCRIBERS"] = "1" if Role.RECORDER in roles else "0"
     progress_file = out_dir / "progress"
     env["EA_PROGRESS_FILE"] = str(progress_file)
+    if real_time:  # the command latency of every control instant (ea_sim.command_latency), for plots and tests
+        env["EA_LATENCY_FILE"] = str(out_dir / "command_latency.csv")
     flags = [f"real_time:={'true' if real_time else 'false'}", f"floor:={'true' if floor else 'false'}"]
     extra: dict[Role, list[str]] = {role: list(flags) for role in roles}
     extra.setdefault(Role.RECORDER, []).extend([f"bag_dir:={bag_dir}", f"run_params_file:={params_file}"])
@@ -280,7 +283,7 @@ def run_graph(
                 next_report = now + 1.0
                 state = read_progress(progress_file)
                 if state is not None:
-                    progress(*state)
+                    progress(state)
             time.sleep(0.02)
     finally:
         stop_processes(procs)

@@ -31,7 +31,16 @@ from typing import Any, cast
 from ea_bag import BagWriter
 from ea_bag.provenance import git_revision
 from ea_model.config import load_params_file
-from ea_ros.node_support import GRAPH_NODE_NAMES, GRAPH_PARAMETERS, qos_for, spin, spin_node
+from ea_ros.node_support import (
+    GRAPH_NODE_NAMES,
+    GRAPH_PARAMETERS,
+    RawInputs,
+    inputs_node,
+    qos_for,
+    spin,
+    spin_node,
+    take_pending,
+)
 from ea_ros.protocol import Manifest, decode_manifest, layouts
 from ea_ros.topics import CLOCK, SIM_STEP, TOPICS, Qos, Role, Topic, published_by
 from rcl_interfaces.msg import ParameterDescriptor
@@ -39,6 +48,10 @@ from rclpy.node import Node
 
 BAG_SCHEMA_VERSION = 2
 """Version of what a bag holds and how (2: relative topics, log_time on the sim clock, no per-step manifest)."""
+
+
+REAL_TIME_POLL_S = 0.01
+"""Real time: the recorder's wake-up period (a backlog of at most ~10 ms of messages, far under the queue depth)."""
 
 
 def _message_class(type_name: str) -> type:
@@ -61,6 +74,7 @@ class RecorderNode(Node):
         self.pending: list[tuple[str, bytes, int, int]] = []  # received before the bag is open
         self.counts = dict.fromkeys((t.name for t in TOPICS), 0)
         self.done: Manifest | None = None
+        self.received = 0  # messages taken (real time: tells when the pending ones are drained)
         self.clock_ns = 0
         real_time = bool(self.declare_parameter("real_time", False, ParameterDescriptor(
             description=GRAPH_PARAMETERS["real_time"][1], read_only=True)).value)
@@ -68,9 +82,14 @@ class RecorderNode(Node):
         self.resolved = {t.name: self.resolve_topic_name(t.name) for t in TOPICS}
         self.stamped = {t.name for t in TOPICS if t.name in layouts() or t is SIM_STEP
                         or t.name == "controller/diagnostics"}
+        self.inputs: RawInputs = []
+        # real time: the subscriptions live on a companion node no executor serves, and are polled (see run)
+        self.inputs_node = inputs_node(self) if real_time else None
+        owner = self if self.inputs_node is None else self.inputs_node
         for topic in TOPICS:
-            self.create_subscription(_message_class(topic.type_name), topic.name, self._receiver(topic),
-                                     qos_for(topic, real_time), raw=True)
+            receiver = self._receiver(topic)
+            self.inputs.append((owner.create_subscription(_message_class(topic.type_name), topic.name, receiver,
+                                                          qos_for(topic, real_time), raw=True), receiver))
         bag_dir = self.declare_parameter("bag_dir", "", ParameterDescriptor(
             description="output bag directory (must not exist or be empty)", read_only=True)).value
         # one descriptor per parameter: declare_parameter names the descriptor it is given
@@ -104,6 +123,7 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: Topic, data: bytes) -> None:
         wall = time.time_ns()
+        self.received += 1
         if topic is CLOCK:
             self.clock_ns = max(self.clock_ns, _stamp_ns(data))
         log_time = self.clock_ns
@@ -142,18 +162,37 @@ class RecorderNode(Node):
         return sum(1 for info in self.get_publishers_info_by_topic("/rosout") if info.node_namespace == namespace
                    and info.node_name in GRAPH_NODE_NAMES and info.node_name != name)
 
+    def _take(self, executor: Any, timeout_s: float) -> None:
+        """Take what is pending: lockstep by spinning (callbacks); real time by polling the inputs node, then
+        serving the executor (parameter services)."""
+        if self.real_time:
+            time.sleep(timeout_s)
+            take_pending(self.inputs)
+            spin(executor, 0.0)
+        else:
+            spin(executor, timeout_s)
+
+    def destroy_node(self) -> None:
+        """Destroy the real-time inputs node with this one."""
+        if self.inputs_node is not None:
+            self.inputs_node.destroy_node()
+            self.inputs_node = None
+        super().destroy_node()
+
     def run(self, executor: Any) -> int:
+        # real time: off the critical path, the recorder wakes 100 times a second and takes everything pending at
+        # once, instead of once per message (thousands of wake-ups a second)
         while self.done is None:
-            spin(executor, 0.05)
+            self._take(executor, REAL_TIME_POLL_S if self.real_time else 0.05)
         deadline = time.monotonic() + self.drain_timeout
         while self._others_publishing() and time.monotonic() < deadline:
-            spin(executor, 0.02)
+            self._take(executor, 0.02)
         end = time.monotonic() + self.drain_timeout  # the last /rosout lines of the other nodes
         while time.monotonic() < end and self._graph_loggers():
-            spin(executor, 0.02)
+            self._take(executor, 0.02)
         settle = time.monotonic() + 0.2
         while time.monotonic() < settle:
-            spin(executor, 0.02)
+            self._take(executor, 0.02)
         missing = {topic: (self.counts.get(topic, 0), n) for topic, n in self.done.counts.items()
                    if topic in self.counts and self.counts[topic] < n}
         assert self.writer is not None

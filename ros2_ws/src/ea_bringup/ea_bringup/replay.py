@@ -20,9 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ea_bag import read_bag_once
+from ea_bag import BagError, read_bag_once
 from ea_bag.constants import RUN_CONFIG_METADATA_NAME
-from ea_model.config import ConfigError, check_known
+from ea_model.config import ConfigError
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_schedule import SensorSchedule, sensor_schedule
 from ea_model.sensor_suite import SensorsConfig
@@ -36,7 +36,7 @@ from ea_model.vocabulary import Sensor
 from ea_ros.protocol import Manifest, decode_manifest, layouts, step_of_stamp
 from ea_ros.topics import CLOCK, CMD, IMU, ODOM, POSITION, SIM_STEP, VELOCITY, Role, resolve
 
-from ea_bringup.flight_config import FlightConfig, parameter_specs, parse_override
+from ea_bringup.flight_config import FlightConfig, check_override, parameter_specs, parse_override
 
 #: What a replay may republish (relative names, in their within-step publication order).
 REPLAYABLE: tuple[str, ...] = (IMU.name, POSITION.name, VELOCITY.name, CMD.name)
@@ -99,7 +99,7 @@ def replay_config(recorded: FlightConfig, topics: Sequence[str], overrides: Sequ
     known = parameter_specs()
     changed: dict[str, Any] = {}
     for name, value in items:
-        check_known([name], known, f"override {name}:={value!r}")
+        check_override(name, value, known)
         changed[name] = value
     for name in ("dt", "sim.duration_s"):
         if name in changed and changed[name] != flat[name]:
@@ -198,13 +198,17 @@ def plan_replay(bag_dir: Path | str, topics: Sequence[str], *, dt: float, schedu
     Each recorded sample goes to the step the sim delivered it at (its stamp, plus the schedule's
     delay for a late sample); ``cmd`` at its stamp. ReplayError (naming topic and step) if the bag
     lacks the done manifest, a clock step, a command of a control instant or a sample the schedule
-    expects on time, or holds a sample the schedule does not take.
+    expects on time, or holds a sample the schedule does not take; ReplayError naming the file for a bag
+    that cannot be read (a corrupt chunk).
     """
     topics = replay_topics(topics)
     if namespace is None:
         namespace = _run_metadata(bag_dir).get("namespace", "")
     names = {t: resolve(t, namespace) for t in (CLOCK.name, SIM_STEP.name, *topics)}
-    contents = read_bag_once(bag_dir, tuple(names.values()))
+    try:
+        contents = read_bag_once(bag_dir, tuple(names.values()))
+    except BagError as err:  # complete but damaged (a corrupt chunk, counts that disagree with the summary)
+        raise ReplayError(f"{bag_dir}: unreadable bag: {err}") from err
     manifest = None
     for _log, _pub, payload in contents.messages[names[SIM_STEP.name]]:
         manifest = decode_manifest(payload) or manifest

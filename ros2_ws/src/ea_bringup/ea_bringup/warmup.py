@@ -28,6 +28,7 @@ def warm_kernels() -> float:
 
     for preset, mode in (("paper_text", "ea"), ("paper_code", "baseline")):
         run_closed_loop(flight_config(preset, {"controller.mode": mode}), 0.02)
+    _warm_real_time_batch()
     wire = layouts()
     for kind, topic in (("imu", "imu"), ("position", "position"), ("velocity", "velocity"), ("wrench", "cmd"),
                         ("odometry", "odom"), ("setpoint", "reference")):
@@ -36,6 +37,23 @@ def warm_kernels() -> float:
     directory.mkdir(parents=True, exist_ok=True)
     (directory / WARM_MARKER).write_text(f"{time.monotonic() - start:.1f} s\n")
     return time.monotonic() - start
+
+
+def _warm_real_time_batch() -> None:
+    """The estimator's catch-up kernel (real time only: no lockstep flight calls it)."""
+    import numpy as np
+    from ea_estimator.catch_up import StepBatch
+    from ea_estimator.ekf import Estimator
+
+    from ea_bringup.flight_config import flight_config
+
+    config = flight_config("paper_text", {})
+    estimator = Estimator(config.settings.dt, config.vehicle, config.estimator, config.initial)
+    batch = StepBatch(estimator, capacity=2)
+    batch.add(estimator.u_act.copy(), None, None, None)
+    batch.add(estimator.u_act.copy(), None, None, None)
+    batch.run()
+    assert np.all(np.isfinite(estimator.x))
 
 
 def ensure_warm(quiet: bool = False) -> None:

@@ -24,10 +24,12 @@ Deviations that cannot be avoided (documented in the spec): the noise comes from
 MATLAB's randn; the missing ``KF_update.m`` and ``h_x.m`` are replaced by a standard linear Kalman update with
 C = I; at exactly zero speed the drag Jacobian takes its limit (0) where the MATLAB dump evaluates 0·Inf = NaN.
 
-Options that are not in the code (defaults reproduce it), used to compare the stack's ``paper_code_literal``
-preset with this port on everything but three documented differences (``test_paper_code_literal.py``): a
-reference given as arrays (``run_port_batch(reference=...)``, in place of f_Trajectory.m), a measurement update
-at sample 0 (``PortSettings.update_at_start``) and a wrapped yaw innovation (``PortSettings.yaw_innovation``).
+Options that are not in the code (defaults reproduce it): a reference given as arrays
+(``run_port_batch(reference=...)``, in place of f_Trajectory.m; ``test_paper_code_literal.py`` hands it the stack's
+setpoints to isolate the filter), a measurement update at sample 0 (``PortSettings.update_at_start``) and a
+wrapped yaw innovation (``PortSettings.yaw_innovation``). The last two compared the stack before its
+``paper_code_literal`` preset did the code's first update and yaw residual (issue #24); they are kept, with their
+tests, for diagnostics. ``test_paper_code_as_published.py`` runs the port with none of them.
 """
 
 from __future__ import annotations

@@ -1,19 +1,55 @@
-"""The ROS-free closed loop: bounded flights for both presets and modes, determinism, mode switch."""
+"""The ROS-free closed loop: bounded flights for both presets and modes, determinism, mode switch.
+
+Bounds of the T = 20 s lemniscate, derived from the committed results. results/runs.csv holds, per
+preset and mode, the 20 s flight of the T = 20 s lemniscate at seeds 0-19 (scripts/sweep.py, through
+the same ``fly``), scored over the whole flight (skip 0). A flight is deterministic (same configuration
+and seed, same numbers), so the seed-0 flight flown here *is* the committed row ``…/T20/<mode>/seed0``
+unless the code changed. A bound from the spread over seeds could not catch a 50 % regression on one
+flight: aggregate.csv gives paper_text's estimation RMSE as 0.196 ± 0.071 m and paper_code's tracking
+RMSE as 1.17 ± 0.50 m over 20 seeds (36 % and 43 % of the mean: mean + 2 sd is already 1.7-1.9 x the
+mean). So each bound pairs the flight with its own committed seed: metric ≤ REGRESSION_TOLERANCE x the
+committed value, per preset and mode, for the estimation RMSE (truth vs /odom; paper_text 0.20 m,
+paper_code 0.14 mm) and the tracking RMSE (truth vs /reference; paper_text 0.21 m, paper_code 1.26 m).
+1.25 lies halfway between no change (1.0) and the regression to catch (1.5). A change that legitimately
+moves these numbers (other random streams, a better model) makes results/ stale: re-run the sweep.
+"""
 
 from __future__ import annotations
+
+import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
 from ea_bringup.closed_loop import run_closed_loop
 from ea_bringup.flight_config import flight_config
+from ea_bringup.record import FlightRecord
 from ea_model.config import ConfigError
+
+RUNS_CSV = Path(__file__).resolve().parents[4] / "results" / "runs.csv"
+REGRESSION_TOLERANCE = 1.25
+BOUNDED_SEED = 0
+
+
+def _committed_run(preset: str, mode: str, period_s: float, seed: int) -> dict[str, str]:
+    """The committed sweep row of this preset, mode, lemniscate period and seed (results/runs.csv)."""
+    name = f"{preset}/lemniscate/T{period_s:g}/{mode}/seed{seed}"
+    with RUNS_CSV.open(newline="") as stream:
+        rows = [row for row in csv.DictReader(stream) if row["name"] == name]
+    assert len(rows) == 1, f"{RUNS_CSV}: {len(rows)} rows named {name!r}, expected 1"
+    row = rows[0]
+    # the committed flight is the one flown below: the preset unchanged, the whole 20 s scored, not stopped
+    assert (row["preset"], row["mode"], row["reference"], int(row["seed"])) == (preset, mode, "lemniscate", seed)
+    assert row["overrides"] == "{}" and float(row["period_s"]) == period_s, row["overrides"]
+    assert float(row["duration_s"]) == 20.0 and float(row["skip_s"]) == 0.0 and row["stopped"] == ""
+    return row
 
 
 def _rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
 
 
-def _position_variance(record) -> np.ndarray:
+def _position_variance(record: FlightRecord) -> np.ndarray:
     """Trace of the position block of the pose covariance (rows 0-2, columns 0-2 of the 6x6)."""
     return record.odometry[:, [7, 14, 21]].sum(axis=1)
 
@@ -21,16 +57,24 @@ def _position_variance(record) -> np.ndarray:
 @pytest.mark.parametrize("preset", ["paper_text", "paper_code"])
 @pytest.mark.parametrize("mode", ["baseline", "ea"])
 def test_lemniscate_T20_stays_bounded(preset: str, mode: str) -> None:
-    config = flight_config(preset, {"controller.mode": mode, "reference.period_s": 20.0})
+    """Within REGRESSION_TOLERANCE of the committed flight of the same seed (module docstring)."""
+    committed = _committed_run(preset, mode, 20.0, BOUNDED_SEED)
+    config = flight_config(preset, {"controller.mode": mode, "reference.period_s": 20.0, "seed": BOUNDED_SEED})
     record = run_closed_loop(config, 20.0)
     assert record.stopped_reason == ""
     assert len(record.time) == 20000
     assert np.all(np.isfinite(record.x_true)) and np.all(np.isfinite(record.x_hat))
-    # bounded: the true vehicle stays within 3 m of the reference over a whole cycle
-    true_error = np.linalg.norm(record.x_true[:, 0:3] - record.setpoint[:, 0:3], axis=1)
-    estimation = _rmse(record.x_true[:, 0:3], record.x_hat[:, 0:3])
-    assert true_error.max() < 3.0, (true_error.max(), estimation)
-    assert estimation < 1.0
+    scores = {"est_pos_rmse_m": _rmse(record.x_true[:, 0:3], record.x_hat[:, 0:3]),
+              "trk_pos_rmse_m": _rmse(record.x_true[:, 0:3], record.setpoint[:, 0:3])}
+    regressions = []
+    for key, value in scores.items():
+        reference = float(committed[key])
+        print(f"{preset} {mode} seed {BOUNDED_SEED} {key}: {value:.6g} (committed {reference:.6g}, "
+              f"ratio {value / reference:.4f})")
+        if not value <= REGRESSION_TOLERANCE * reference:
+            regressions.append(f"{key} {value:.6g} > {REGRESSION_TOLERANCE} x the committed {reference:.6g}")
+    assert not regressions, (f"{committed['name']} ({RUNS_CSV.name}): {'; '.join(regressions)} — a regression, "
+                             "or results/ are stale")
 
 
 def test_same_seed_identical_trajectory_other_seed_differs() -> None:

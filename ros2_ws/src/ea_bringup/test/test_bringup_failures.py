@@ -21,12 +21,14 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from ea_analysis.scoring import score_recording
 from ea_bag import bag_is_complete, read_bag, topic_message_counts
 from ea_bringup.flight import fly
 from ea_bringup.flight_config import flight_config
 from ea_bringup.graph import read_progress, run_graph
 from ea_reference.reference_node import LOOKAHEAD
+from processes import alive  # this folder
 
 SCRIPTS = Path(__file__).resolve().parents[4] / "scripts"
 PER_STEP = ("/clock", "/sim/ground_truth", "/sim/applied_wrench", "/odom", "/reference", "/cmd",
@@ -43,16 +45,6 @@ def _script(name: str, *args: str, domain_id: int, timeout: float = 120.0) -> su
     return subprocess.run([sys.executable, str(SCRIPTS / name), *args], env=_env(domain_id), capture_output=True,
                           text=True, timeout=timeout)
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:  # a zombie is gone for our purpose (nothing runs), though run.py reaps its children anyway
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _fly_and_kill(out: Path, victim: str, after_steps: int, domain_id: int) -> tuple[subprocess.CompletedProcess,
@@ -113,7 +105,7 @@ def test_killed_estimator_stops_run_py_and_leaves_a_scorable_bag(tmp_path):
     result, pids = _fly_and_kill(out, "estimator", 1000, 230)
     assert result.returncode == 1, result.stderr
     assert "node estimator (ea_estimator.estimator_node) exited with code -9" in result.stderr
-    assert not [n for n, pid in pids.items() if _alive(pid)]
+    assert not [n for n, pid in pids.items() if alive(pid)]
     # the recorder got SIGINT from stop_processes and closed its bag (summary + metadata.yaml)
     bag = out / "bag"
     assert bag_is_complete(bag) and (bag / "metadata.yaml").is_file()
@@ -137,7 +129,7 @@ def test_killed_recorder_then_repair_and_score(tmp_path):
     assert result.returncode == 1
     assert "node recorder (ea_bringup.recorder_node) exited with code -9" in result.stderr
     assert "INCOMPLETE" in result.stderr and "repair.py" in result.stderr
-    assert not [n for n, pid in pids.items() if _alive(pid)]
+    assert not [n for n, pid in pids.items() if alive(pid)]
     bag = out / "bag"
     assert not bag_is_complete(bag) and not (bag / "metadata.yaml").exists()
 
@@ -254,6 +246,10 @@ INVALID = [
     (["--preset", "nope"], ["unknown preset 'nope'", "known presets: ", "paper_code", "paper_text"]),
     (["-p", "nope.x:=1"], ["override nope.x:=1: unknown parameter 'nope.x'", "allowed names"]),
     (["-p", "vehicle.wings:=2"], ["unknown parameter 'vehicle.wings'", "allowed names in 'vehicle.'", "vehicle.mass"]),
+    (["-p", "controller.mdoe:=ea"],
+     ["override controller.mdoe:='ea': unknown parameter 'controller.mdoe'", "did you mean 'controller.mode'"]),
+    (["-p", "ea_controller.controller.mode:=ea"],
+     ["a node prefix ('ea_controller.') is not allowed", "shared by every node", "set 'controller.mode'"]),
     (["--speed", "100"], ["refused: ", "beyond twice what the vehicle can give", "--allow-infeasible"]),
     (["--real-time", "--max-late-fraction", "2"], ["--max-late-fraction 2.0: allowed [0, 1]"]),
     (["-p", "vehicle.mass:=heavy"], [PRESET, "'vehicle.mass' = 'heavy'", "expected a number"]),
@@ -275,6 +271,29 @@ def test_invalid_configuration_exits_2_naming_source_key_value_range(args, expec
     assert "Traceback" not in result.stderr
     for text in expected:
         assert text in result.stderr, (text, result.stderr)
+
+
+@pytest.mark.parametrize("edit", ["node section", "unknown key"])
+def test_bad_params_file_is_refused_by_run_py(tmp_path, edit):
+    """--preset PATH: a node-named section (one configuration is shared by every node) or an unknown key is
+    refused, exit 2, naming the file, the section or key, and what is allowed; nothing is started."""
+    document = yaml.safe_load((SCRIPTS.parent / "config" / "paper_text.yaml").read_text())
+    if edit == "node section":
+        document["ea_controller"] = {"ros__parameters": {"controller": {"mode": "ea"}}}
+        expected = ["section 'ea_controller' is not allowed, only '/**'", "shared by every node"]
+    else:
+        document["/**"]["ros__parameters"]["sim"]["divergence_bound"] = 5.0  # sic
+        expected = ["unknown parameter 'sim.divergence_bound'", "did you mean 'sim.divergence_bound_m'"]
+    preset = tmp_path / "edited.yaml"
+    preset.write_text(yaml.safe_dump(document))
+    out = tmp_path / "run"
+    result = _script("run.py", "--duration", "0.01", "--preset", str(preset), "--out", str(out), domain_id=232,
+                     timeout=60)
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    assert "Traceback" not in result.stderr
+    for text in [str(preset), *expected]:
+        assert text in result.stderr, (text, result.stderr)
+    assert not out.exists()
 
 
 def test_domain_id_out_of_range_is_refused(tmp_path):

@@ -10,12 +10,16 @@ per-step topics, and each flight equals the same configuration flown alone by th
 ground truth, odom, reference, cmd, actuator state and diagnostics. Any message of one graph reaching the
 other (a clock, a sample, a command) would break that equality. The bags are read with rosbags (an
 independent reader). /rosout and /parameter_events are rcl's global topics, so each recorder also records
-the other vehicle's lines and events: scoring must keep only the bag's own nodes' controller.mode changes
-(an expected failure until ea_analysis.recording filters them).
+the other vehicle's lines and events: scoring must keep only the bag's own nodes' controller.mode changes.
+For uav2's bag to hold uav1's switch, uav2's recorder must still run when it happens: the order is forced,
+not left to a race. uav2's nodes but its recorder are held (SIGSTOP, by PID, while their interpreters still
+start: no timeout runs yet) from their start until set_mode.py has switched uav1, then released (SIGCONT),
+so uav2 flies after the switch and its recorder, up all along, records it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -50,6 +54,8 @@ VEHICLES: dict[str, tuple[list[str], dict[str, object], float]] = {
                                                                  "reference.mean_speed_mps": 0.0}, 2.0),
 }
 NODES = ("ea_sim", "ea_estimator", "ea_reference", "ea_controller", "ea_recorder")
+#: run_graph's pids.json names of the nodes held while uav1 is switched (all but the recorder).
+HELD_ROLES = ("sim", "estimator", "reference", "controller")
 
 
 def _env() -> dict[str, str]:
@@ -75,6 +81,32 @@ def _bag_contents(bag: Path) -> tuple[dict[str, int], set[str], set[str]]:
     return counts, event_nodes, loggers
 
 
+def _hold_graph(out: Path, run: subprocess.Popen[str], timeout_s: float = 60.0) -> list[int]:
+    """SIGSTOP the HELD_ROLES processes of the graph being started into ``out`` as soon as run_graph has written
+    their PIDs (out/pids.json, right after spawning them); returns the PIDs held (for :func:`_release`)."""
+    pids_file = out / "pids.json"
+    deadline = time.monotonic() + timeout_s
+    while True:
+        assert run.poll() is None, run.communicate()
+        assert time.monotonic() < deadline, f"no {pids_file} after {timeout_s:g} s"
+        try:
+            pids = json.loads(pids_file.read_text())
+            break
+        except (OSError, ValueError):  # not written yet (or half written)
+            time.sleep(0.005)
+    held = [int(pids[role]) for role in HELD_ROLES]
+    for pid in held:
+        os.kill(pid, signal.SIGSTOP)
+    assert not (out / "progress").exists(), "the graph was flying before it was held"
+    return held
+
+
+def _release(held: list[int]) -> None:
+    for pid in held:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGCONT)
+
+
 @dataclass
 class Flights:
     """The two flights: run directories, run.py's JSON answers, set_mode.py's result, uav1's switch step."""
@@ -98,7 +130,9 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> Flights:
             [sys.executable, str(SCRIPTS / "run.py"), *flags, "--duration", str(duration), "--namespace", ns,
              "--domain-id", str(DOMAIN), "--out", str(outs[ns]), "--no-score", "--quiet"],
             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    held: list[int] = []
     try:
+        held = _hold_graph(outs["uav2"], runs["uav2"])  # uav2 flies only after uav1's switch (see the docstring)
         # once uav1 flies (its progress file appears ≥ 1 s into the flight), switch its controller only
         deadline = time.monotonic() + 150
         while not (outs["uav1"] / "progress").exists():
@@ -108,8 +142,10 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> Flights:
         set_mode = subprocess.run([sys.executable, str(SCRIPTS / "set_mode.py"), "ea", "--namespace", "uav1",
                                    "--domain-id", str(DOMAIN), "--timeout", "30"], env=_env(), capture_output=True,
                                   text=True, timeout=120)
+        _release(held)
         results = {ns: run.communicate(timeout=240) for ns, run in runs.items()}
     finally:
+        _release(held)  # a stopped process would not see the SIGINT below
         for run in runs.values():  # only after a failure above: interrupt a run still going (its group, by PID)
             if run.poll() is None:
                 os.killpg(run.pid, signal.SIGINT)
@@ -179,10 +215,9 @@ def test_two_namespaced_graphs_in_one_domain_fly_without_cross_talk(flights: Fli
 
 def test_scoring_keeps_only_the_own_vehicles_parameter_events(flights: Flights) -> None:
     """/parameter_events is global (rcl): each recorder also records the other vehicle's events; scoring must
-    filter them by node (the bag's namespace)."""
+    filter them by node (the bag's namespace). uav2's recorder ran through uav1's switch (the fixture's order)."""
     uav2_bag = Path(str(flights.answers["uav2"]["recording"]))
-    if not _mode_changes(uav2_bag, "/uav1/ea_controller"):
-        pytest.skip("uav2's recorder had stopped before uav1's switch: no foreign event in its bag to filter")
+    assert _mode_changes(uav2_bag, "/uav1/ea_controller") == ["ea"], "uav1's switch is not in uav2's bag"
     for ns in VEHICLES:
         score = score_recording(Path(str(flights.answers[ns]["recording"])))
         nodes = {event["node"] for event in score["parameter_events"]}

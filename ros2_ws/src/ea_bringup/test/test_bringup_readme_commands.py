@@ -48,6 +48,14 @@ README_COMMANDS: dict[str, str | None] = {
     "./scripts/sweep.py --study paper-length":
         "./scripts/sweep.py --study paper-length --dry-run --out {tmp}/paper_length --page {tmp}/paper_length.md",
     "./scripts/study.py": "./scripts/study.py --dry-run --out {tmp}/indi --page {tmp}/indi.md",
+    # the pages-only rebuilds read the committed CSVs and write into {tmp} (a page given: the README is left alone);
+    # the results page's rebuild is ea_analysis/test/test_analysis_pages_only.py's (the same code as paper-length's)
+    "./scripts/sweep.py --pages-only": "./scripts/sweep.py --pages-only --help",
+    "./scripts/sweep.py --study paper-length --pages-only":
+        "./scripts/sweep.py --study paper-length --pages-only --runs-csv results/paper_length/runs.csv "
+        "--out {tmp}/pages/paper_length --page {tmp}/pages/paper_length.md",
+    "./scripts/study.py --pages-only": "./scripts/study.py --pages-only --runs-csv results/indi/runs.csv "
+                                       "--out {tmp}/pages/indi --page {tmp}/pages/indi.md",
     "./scripts/freq.py": "./scripts/freq.py --velocities 2 --presets paper_text --laws lqr --out {tmp}/freq",
     "./scripts/bench.py": "./scripts/bench.py --steps 200 --graph-repeats 0 --no-scoring --no-main-command",
     "./scripts/bench.py --rotorpy-python PATH --real-time-s 60 --markdown docs/speed.md":

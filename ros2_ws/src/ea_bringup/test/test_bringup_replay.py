@@ -22,6 +22,7 @@ from ea_bringup.closed_loop import run_closed_loop
 from ea_bringup.flight import fly
 from ea_bringup.flight_config import FlightConfig, flight_config
 from ea_bringup.replay import ReplayError, replay_config, replay_topics
+from ea_model.config import ConfigError
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 
@@ -175,3 +176,33 @@ def test_topic_names_and_left_out_sensors(flight: tuple[Path, FlightConfig]) -> 
         replay_config(config, ("imu", "position", "cmd"), ["sensors.position.rate_hz:=20.0"])
     with pytest.raises(ReplayError, match="cannot change dt"):
         replay_config(config, ("imu", "cmd"), ["dt:=0.002"])
+
+
+def test_replay_config_refuses_unknown_and_node_prefixed_names() -> None:
+    """ROS-free: an unknown override names the nearest schema names; a node prefix is refused with the reason."""
+    config = flight_config(PRESET, OVERRIDES)
+    with pytest.raises(ConfigError, match=r"unknown parameter 'estimator\.gate_probabilty'.*did you mean "
+                                          r"'estimator\.gate_probability'"):
+        replay_config(config, ("imu", "cmd"), ["estimator.gate_probabilty:=0.99"])
+    with pytest.raises(ConfigError, match=r"node prefix \('ea_estimator\.'\) is not allowed.*shared by every node"
+                                          r".*set 'estimator\.gating_enabled'"):
+        replay_config(config, ("imu", "cmd"), ["ea_estimator.estimator.gating_enabled:=false"])
+
+
+@pytest.mark.parametrize("flag", ["-p", "--set"])
+def test_replay_py_refuses_an_unknown_parameter_with_exit_2(flight: tuple[Path, FlightConfig], tmp_path: Path,
+                                                            flag: str) -> None:
+    """scripts/replay.py -p (like run.py; --set is its alias): an unknown name is refused before any node
+    starts, exit 2, naming the key and the nearest valid names; nothing is written."""
+    bag, _ = flight
+    out = tmp_path / "refused"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(REPLAY_DOMAIN),
+               EA_BOOTSTRAPPED="1")
+    result = subprocess.run([sys.executable, str(ROOT / "scripts" / "replay.py"), str(bag.parent), "--domain-id",
+                             str(REPLAY_DOMAIN), "--out", str(out), flag, "estimator.gate_probabilty:=0.99"],
+                            env=env, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "Traceback" not in result.stderr
+    assert "unknown parameter 'estimator.gate_probabilty'" in result.stderr
+    assert "did you mean 'estimator.gate_probability'" in result.stderr
+    assert not out.exists()

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 from ea_bag import bag_is_complete, topic_message_counts
+from processes import alive  # this folder
 
 DOMAIN = 153
 SCRIPTS = Path(__file__).resolve().parents[4] / "scripts"
@@ -55,16 +56,6 @@ def _interrupt(run: subprocess.Popen[str]) -> tuple[str, str]:
     return run.communicate(timeout=60)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
-
 
 def _check_clean(out: Path, stdout: str, stderr: str) -> dict[str, str]:
     """No bad line in run.py's output or any node log; every node process gone. The logs by node."""
@@ -76,7 +67,7 @@ def _check_clean(out: Path, stdout: str, stderr: str) -> dict[str, str]:
         assert not BAD.search(text), f"{node}.log:\n{text[-3000:]}"
     pids = json.loads((out / "pids.json").read_text())
     assert set(pids) == set(NODE_LOGS)
-    assert not [n for n, pid in pids.items() if _alive(pid)], "node processes left running"
+    assert not [n for n, pid in pids.items() if alive(pid)], "node processes left running"
     return logs
 
 

@@ -11,7 +11,8 @@ subscription counts.  Payloads are checked against rclpy's own deserializer *and
 built from the advertised schema text alone (what the Foxglove app does); the schema's dependency
 list is checked against rclpy's type introspection.  The SDK (foxglove-sdk 0.30.3) negotiates the
 subprotocol ``foxglove.sdk.v1`` (the v1 protocol under its new name; it refuses
-``foxglove.websocket.v1`` with HTTP 400).  The publish-cost benchmark prints, asserts nothing.
+``foxglove.websocket.v1`` with HTTP 400).  What the bridge costs a publisher is a benchmark, not a test:
+``bench_extra.foxglove_figures`` in scripts/bench_extra.py.
 """
 
 from __future__ import annotations
@@ -54,7 +55,6 @@ GRAPH_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPo
                        durability=DurabilityPolicy.VOLATILE)
 RATE_HZ = 200.0
 STEP_NS = 5_000_000  # stamps of message i: i * 5 ms (sim time), as the graph stamps t_k = k dt
-BENCH_PUBLISHES = 10_000
 
 
 # ---------------------------------------------------------------------------------------------- helpers
@@ -123,8 +123,8 @@ class FoxgloveClient:
         self.subscriptions: dict[int, str] = {}  # subscription id -> topic
         self.frames: list[tuple[int, int, bytes]] = []  # (subscription id, log time, payload)
         self._stop = threading.Event()
-        self.paused = threading.Event()  # set: stay connected and subscribed, read nothing (a stalled viewer)
         self._thread: threading.Thread | None = None
+        self.failure: BaseException | None = None  # what ended collection before close()/drop(), if anything
 
     def await_channels(self, topics: set[str], timeout_s: float = 5.0) -> None:
         """Read advertise ops until every topic of ``topics`` is advertised."""
@@ -150,21 +150,25 @@ class FoxgloveClient:
         self._thread.start()
 
     def _collect(self) -> None:
-        while not self._stop.is_set():
-            if self.paused.is_set():
-                time.sleep(0.01)
-                continue
-            try:
-                message = self.ws.recv(timeout=0.1)
-            except TimeoutError:
-                continue
-            except Exception:  # connection closed
-                return
-            if isinstance(message, bytes) and message[:1] == b"\x01":
-                _opcode, sub_id, log_time = struct.unpack_from("<BIQ", message, 0)
-                self.frames.append((sub_id, log_time, message[13:]))
+        """Read frames until stopped. Anything else that ends it (the bridge closing the connection, a
+        malformed frame) is kept in ``failure`` and fails the next :meth:`received`, not this thread."""
+        try:
+            while not self._stop.is_set():
+                try:
+                    message = self.ws.recv(timeout=0.1)
+                except TimeoutError:
+                    continue
+                if isinstance(message, bytes) and message[:1] == b"\x01":
+                    _opcode, sub_id, log_time = struct.unpack_from("<BIQ", message, 0)
+                    self.frames.append((sub_id, log_time, message[13:]))
+        except Exception as err:  # every cause is reported by received()
+            self.failure = err
 
     def received(self, topic: str) -> list[tuple[int, bytes]]:
+        """(log time, payload) of every frame received on ``topic`` so far; fails if collection stopped early."""
+        if self.failure is not None:
+            raise AssertionError(f"the client stopped collecting after {len(self.frames)} frames: "
+                                 f"{self.failure!r}") from self.failure
         return [(t, data) for sub_id, t, data in list(self.frames) if self.subscriptions.get(sub_id) == topic]
 
     def close(self) -> None:
@@ -244,15 +248,6 @@ def _publish_stream(publishers: dict[str, Any], offsets: dict[str, float], first
             sent[topic][i] = msg
         time.sleep(max(0.0, start + (n + 1) / RATE_HZ - time.monotonic()))
     return sent
-
-
-def _time_publishes(pub: Any, n: int = BENCH_PUBLISHES) -> float:
-    """Mean wall time of one publish() of a prebuilt Odometry [s]."""
-    msg = _odometry(1, 0.0)
-    start = time.perf_counter()
-    for _ in range(n):
-        pub.publish(msg)
-    return (time.perf_counter() - start) / n
 
 
 def _msg_text(type_name: str) -> str:
@@ -373,7 +368,6 @@ def test_topic_entries() -> None:
 def test_streams_odometry_round_trip_and_stops_on_sigint(ros: Any, tmp_path: Path) -> None:
     topics = {"/sim/ground_truth": 0.0, "/odom": 0.25}
     pubs = {t: ros.create_publisher(Odometry, t, GRAPH_QOS) for t in topics}
-    before = _time_publishes(pubs["/odom"])  # benchmark baseline: no bridge
     bridge = Bridge(tmp_path, 160, 18760)
     client = None
     try:
@@ -383,7 +377,6 @@ def test_streams_odometry_round_trip_and_stops_on_sigint(ros: Any, tmp_path: Pat
         _publish_stream(pubs, topics, 0, 100)  # a client, but nobody watches: the bridge reads nothing
         assert [p.get_subscription_count() for p in pubs.values()] == [0, 0]
         assert bridge.alive(), bridge.log()
-        idle = _time_publishes(pubs["/odom"])
 
         client.subscribe(["/odom"])
         client.start()
@@ -401,16 +394,8 @@ def test_streams_odometry_round_trip_and_stops_on_sigint(ros: Any, tmp_path: Pat
         publisher.join()
         time.sleep(0.5)
         sent = streamed["sent"]
-        matched = {t: _check_stream(client, t, sent[t], decoders[t]) for t in topics}
-
-        # Bridge reading /odom; its client connected but stalled (a reading thread in this process would
-        # compete with the publisher for the GIL, which a viewer in its own process does not).
-        client.paused.set()
-        frames_before = len(client.frames)
-        watched = _time_publishes(pubs["/odom"])
-        client.paused.clear()
-        time.sleep(0.5)
-        frames_bench = len(client.frames) - frames_before
+        for t in topics:
+            _check_stream(client, t, sent[t], decoders[t])
         client.close()
         client = None
         _wait_matched(list(pubs.values()), 0)  # the last watcher left: the bridge stopped reading
@@ -419,19 +404,10 @@ def test_streams_odometry_round_trip_and_stops_on_sigint(ros: Any, tmp_path: Pat
         log = bridge.log()
         assert code == 0, log
         assert "Traceback" not in log, log
-        after = _time_publishes(pubs["/odom"])  # no bridge again
     finally:
         if client is not None:
             client.close()
         bridge.kill()
-    base = 0.5 * (before + after)
-    print(f"\nforwarded of {len(sent['/odom'])} per topic at {RATE_HZ:g} Hz (best effort; /sim/ground_truth "
-          f"watched from 0.5 s on): {matched}; of the {BENCH_PUBLISHES} benchmark publishes the stalled client "
-          f"got {frames_bench} afterwards (the rest dropped on the way: best-effort reader, SDK backlog)")
-    print(f"publish() of nav_msgs/Odometry, {BENCH_PUBLISHES} back-to-back calls, RELIABLE KEEP_ALL, no other "
-          f"subscriber: no bridge {before * 1e6:.2f} / {after * 1e6:.2f} us (before / after), bridge + client "
-          f"not watching {idle * 1e6:.2f} us (ratio {idle / base:.2f}), bridge reading + client watching (stalled) "
-          f"{watched * 1e6:.2f} us (ratio {watched / base:.2f}); load average {os.getloadavg()[0]:.2f}")
 
 
 @pytest.mark.parametrize("ros", [161], indirect=True)

@@ -14,22 +14,24 @@ one T = 20 s cycle of the code's lemniscate, seed 0, baseline and EA, with the *
   after it; the attitude-sensor noise (q ⊗ Exp(σ z)) becomes Θ(R_k Exp(σ z)) − Θ(R_k); position, body
   velocity and rate noise are additive in both. Euler angles and rotations here come from scipy.
 
-Three documented differences are taken out of the comparison, on the port's side, by options of the port
-(``paper_code_port.py``: ``run_port_batch(reference=...)``, ``PortSettings.update_at_start``, ``.yaw_innovation``):
+The preset now does the three things the code does differently from the stack's other presets (issue #24;
+``test_paper_code_as_published.py`` flies it against the port *as published*, noise-free):
 
-1. the reference: the port flies *our* reference (our setpoints converted to (ξ, v^B, Θ, ω^B)) instead of
-   f_Trajectory.m, whose roll/pitch split is not ZYX-exact (≤ 0.008° at T = 20 s) and whose rates are
-   numerical. With the code's own reference the true positions differ by 16.7 mm RMS (26.6 mm max): the
-   code's lateral channel is open loop, so a reference attitude offset is double-integrated;
-2. the sample at t = 0: our sensors sample, and the EKF fuses, at step 0; the code's first update is at
-   sample 1. The port fuses measurement row 0 at sample 0 too (``update_at_start=True``). Without that,
-   0.284 mm RMS (0.489 mm max). (Dropping our step-0 samples instead, ``sensors.*.outages: "0:0.0005"``,
-   gives 0.116 mm RMS against the unmodified port: then the filters' different parametrizations act on
-   P0 = 0.1 I at the first step.)
-3. the yaw innovation: the code does not wrap the yaw residual (S_Solve.m 34, quirk 2): when truth and
-   estimate straddle ±π for one step the update moves ψ̂ by ≈ 1 rad. Our attitude residual is wrap-free. The
-   port wraps it (``yaw_innovation="wrapped"``). With the code's residual, seed 2 (4 such steps) differs by
-   11.3 mm RMS (25.3 mm max); seeds 0, 1, 3, 4 have none and are unaffected.
+1. the reference: ``reference.construction: paper_code`` builds f_Trajectory.m's (its roll/pitch split, not
+   ZYX-exact: up to 0.0082° at T = 20 s, and numerical rates); the port is still handed our setpoints as arrays
+   (``run_port_batch(reference=...)``), which now equal its own to 1e-11 rad/s, so that this test isolates the
+   filter. (With the exact flatness reference the true positions differed by 16.7 mm RMS: the code's lateral
+   channel is open loop, so a reference attitude offset is double-integrated.)
+2. the first sample: ``estimator.first_update_step: 1``: like the code, our EKF fuses from sample 1 (the samples
+   of step 0 are dropped; 0.284 mm RMS when it fused them);
+3. the yaw innovation: ``estimator.attitude_residual: paper_code_unwrapped_yaw`` adds the 2π the code's unwrapped
+   Euler yaw residual (S_Solve.m 34, quirk 2) carries when the previous measurement and estimate straddle ±π.
+   Seeds 0, 1, 3 and 4 have no such step; seed 2 has four (7507–7510) in the port and, with the option, at the
+   same steps in ours, with the same yaw kick (1.1320 vs 1.1318 rad). What a 2π residual does to the other
+   states, though, follows the filter's cross-covariances (K's ψ column), which the two parametrizations below
+   build differently (P_{v_x ψ} 10x apart), so seed 2 still differs by 11.6 mm RMS (11.3 mm with the wrap-free
+   residual): the option reproduces the events, not the code's response to them. The port's options
+   (``PortSettings.update_at_start``, ``.yaw_innovation``) are no longer used here.
 
 What remains different, and bounds the agreement: the filter's parametrization. Ours is a quaternion
 error-state EKF (attitude error a body rotation vector δθ, sequential Joseph updates, reset Jacobian), the
@@ -38,15 +40,18 @@ Jacobians (F vs the code's A; F maps to T F T⁻¹ in Euler coordinates, T = blo
 W_η the body-rate-to-Euler-rate matrix, so A differs by the Ṫ-like terms) and the noise covariances (W, V
 isotropic in δθ vs in Θ) differ, so the gains differ by ~0.6 %: the port's attitude estimate differs from
 ours by ≈ 1e-6 rad RMS (the estimation error is 1.6e-4 rad); the attitude loop low-passes that to ≈ 5e-8 rad
-of true attitude, and the open-loop lateral channel double-integrates it. Measured over seeds 0–4 (T = 20 s,
-one cycle): 0.016–0.041 mm RMS, 0.037–0.077 mm max, the same in both modes (seed 0: 0.0327 / 0.0707 mm). A
-diagnostic variant of the port (not kept) that propagates with T F T⁻¹ and maps W, V into Euler coordinates
-agrees to 0.0003 mm (Jacobian alone 0.011 mm, covariances alone 0.037 mm): nothing else is left. Hence the
-bounds asserted here, tighter than the issue's 1 mm: RMS ≤ 0.1 mm and max ≤ 0.25 mm (3× seed 0, 2.4× the
-worst seed). Without noise there is no estimation error and the baseline trajectories agree to rounding
-(2e-14 m RMS over 5 s): that test catches what the noisy one cannot resolve (the exact lag factor 1 − e^−0.2
-instead of 0.2: 5e-5 m; the table inertia 0.0159 … instead of 0.01587 …: 4e-9 m). The noise conversion
-matters: using the rotation-vector draws as Euler increments unconverted gives 29.8 mm RMS.
+of true attitude, and the open-loop lateral channel double-integrates it. Measured over seeds 0, 1, 3, 4
+(T = 20 s, one cycle, both filters' first update at sample 1, where P = A P0 Aᵀ + W after one step already
+differs between the parametrizations): 0.031–0.052 mm RMS, 0.066–0.097 mm max, the same in both modes (seed 0:
+0.0313 / 0.0681 mm; when both fused from t = 0: 0.016–0.041 mm RMS). A diagnostic variant of the port (not kept)
+that propagates with T F T⁻¹ and maps W, V into Euler coordinates agreed to 0.0003 mm (measured with both
+fusing from t = 0; Jacobian alone 0.011 mm, covariances alone 0.037 mm): nothing else is left. Hence the
+bounds asserted here, tighter than the issue's 1 mm: RMS ≤ 0.1 mm and max ≤ 0.25 mm (3.2× and 3.7× seed 0,
+1.9× and 2.6× the worst of these seeds). Without noise there is no estimation error and the baseline
+trajectories agree to rounding (2e-14 m RMS over 5 s): that test catches what the noisy one cannot resolve
+(the exact lag factor 1 − e^−0.2 instead of 0.2: 5e-5 m; the table inertia 0.0159 … instead of 0.01587 …:
+4e-9 m). The noise conversion matters: using the rotation-vector draws as Euler increments unconverted gives
+29.8 mm RMS.
 
 Not reproducible (documented in the port, ``paper_code_port.py``): MATLAB's randn stream and MKL
 rounding; the missing KF_update.m and h_x.m (assumed the standard linear update with C = I).
@@ -76,10 +81,12 @@ from ea_model.vectors import (
 )
 from ea_model.vocabulary import (
     ActuatorLag,
+    AttitudeResidual,
     CovariancePropagation,
     DampingLaw,
     InitialCommand,
     Mode,
+    ReferenceConstruction,
     ReferenceKind,
     Saturation,
     YawMode,
@@ -90,11 +97,11 @@ PRESET = "paper_code_literal"
 PERIOD_S = 20.0
 SEED = 0
 MODES = (Mode.BASELINE, Mode.EA)
-POSITION_RMS_BOUND_M = 1.0e-4  # issue: 1 mm; measured 0.016–0.041 mm over seeds 0–4 (module docstring)
-POSITION_MAX_BOUND_M = 2.5e-4  # measured 0.037–0.077 mm
+POSITION_RMS_BOUND_M = 1.0e-4  # issue: 1 mm; measured 0.031–0.052 mm over seeds 0, 1, 3, 4 (module docstring)
+POSITION_MAX_BOUND_M = 2.5e-4  # measured 0.066–0.097 mm
 ZERO_NOISE_DURATION_S = 5.0
 ZERO_NOISE_BOUND_M = 1.0e-10  # measured 4.6e-14 m max; the smallest numerics change tried moves it 4e-9 m
-PORT_OPTIONS: dict[str, Any] = {"update_at_start": True, "yaw_innovation": "wrapped"}  # differences 2 and 3
+PORT_OPTIONS: dict[str, Any] = {}  # the code's first update (sample 1) and yaw residual: the preset does both
 SENSOR_STREAMS = ("gyro", "attitude", "position", "velocity")
 ZERO_NOISE_OVERRIDES: dict[str, Any] = {  # schema: sensor stds must be > 0, so 1e-30 (our EKF floors R at 1e-24)
     "sim.process_noise_std": [0.0, 0.0, 0.0, 0.0], "sensors.position.noise_std": 1e-30,
@@ -252,6 +259,8 @@ def test_preset_has_the_code_constants() -> None:
     np.testing.assert_allclose(np.square(estimator.initial_std), code.initial_covariance_scale, rtol=1e-12)
     assert estimator.covariance_propagation == CovariancePropagation.CONTINUOUS_JACOBIAN
     assert not estimator.gating_enabled
+    assert estimator.first_update_step == 1  # S_Solve.m: the first update is at sample 1
+    assert estimator.attitude_residual == AttitudeResidual.PAPER_CODE_UNWRAPPED_YAW
     assert plant.initial_command == InitialCommand.ZERO and list(config.initial.command) == [0.0] * 4
     assert not any(plant.initial_error_std) and plant.faults == ""
     for rate in (sensors.imu.rate_hz, sensors.attitude.rate_hz, sensors.position.rate_hz, sensors.velocity.rate_hz):
@@ -260,17 +269,19 @@ def test_preset_has_the_code_constants() -> None:
     assert sensors.imu.gyro_bias_walk == 0.0
     reference = config.reference
     assert reference.kind == ReferenceKind.LEMNISCATE and reference.yaw_mode == YawMode.TANGENT
+    assert reference.construction == ReferenceConstruction.PAPER_CODE and reference.gradient_step_s == code.dt
     np.testing.assert_array_equal(reference.amplitude, code.amplitude)
     np.testing.assert_allclose(lqr_gain(config.controller.lqr), pc.lqr_gain(code)[0], rtol=1e-9, atol=1e-9)
 
 
 def test_every_sample_is_fused(pairs: dict[Mode, Pair]) -> None:
-    """Precondition of the shared noise: each of our sensors sampled, and the EKF fused, every step from step 0."""
+    """Precondition of the shared noise: each of our sensors sampled every step from step 0, and the EKF fused
+    every sample from step 1 on (the code's first update is at sample 1; step 0's samples are dropped)."""
     for pair in pairs.values():
         rows = len(pair.record)
         for sensor in SENSOR_STREAMS:
             counts = pair.record.counters[sensor]
-            assert (counts["accepted"], counts["rejected"], counts["stale"]) == (rows, 0, 0), (pair.mode, sensor)
+            assert (counts["accepted"], counts["rejected"], counts["stale"]) == (rows - 1, 0, 0), (pair.mode, sensor)
         assert pair.record.stopped_reason == ""
 
 

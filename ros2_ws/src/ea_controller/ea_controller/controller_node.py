@@ -10,7 +10,8 @@ request and the first step it applies to; it also shows in /parameter_events and
 of the diagnostics. With a sensor-based ẋ̂ (controller.xdot_source = sensor) the node also takes every
 imu message and feeds the controller's low-pass filter step by step, in stamp order, before each control
 step (which samples a step holds comes from the shared sensor schedule, as in the estimator). In real
-time a control step whose odom arrives after a newer one is skipped (only the newest counts).
+time the node catches up instead of queueing: it takes every pending message, then computes a command
+only for the newest (odom, reference) pair; the control steps behind it are skipped and counted.
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ class ControllerNode(FlightNode):
         self.observed = 0  # next physics step whose imu sample the filter takes (sensor-based ẋ̂)
         self.done_steps: int | None = None
         self.switches: list[tuple[int, Mode]] = []  # (first step in the new mode, mode)
+        self.skipped = 0  # real time: control steps not computed (a newer estimate had arrived)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.advertise(CMD, WrenchStamped)
         self.advertise(CONTROLLER_DIAGNOSTICS, DiagnosticArray)
@@ -113,24 +115,24 @@ class ControllerNode(FlightNode):
         if k % self.period == 0 and self.guard.admit(ODOM.name, k, self.k, self.odom.__contains__,
                                                      self.period if not self.real_time else 10**9):
             self.odom[k] = values
-            self._advance()
+            self.poke()
 
     def _on_reference(self, k: int, values: np.ndarray) -> None:
         if self.guard.admit(REFERENCE.name, k, self.k, self.refs.__contains__, 10**9):
             self.refs[k] = values
-            self._advance()
+            self.poke()
 
     def _on_imu(self, k: int, values: np.ndarray) -> None:
         if self.guard.admit(IMU.name, k, self.observed, self.imu.__contains__, self.period if not self.real_time
                             else 10**9):
             self.imu[k] = values
-            self._advance()
+            self.poke()
 
     def _on_truth(self, k: int, values: np.ndarray) -> None:
         if k % self.period == 0 and self.guard.admit(GROUND_TRUTH.name, k, self.k, self.truth.__contains__,
                                                      self.period if not self.real_time else 10**9):
             self.truth[k] = values
-            self._advance()
+            self.poke()
 
     def _observe_until(self, k: int) -> bool:
         """Feed the filter every physics step up to and including k (False while a scheduled imu sample is missing)."""
@@ -152,11 +154,12 @@ class ControllerNode(FlightNode):
     def _advance(self) -> None:
         if not self.ready:
             return
-        if self.real_time and self.odom:  # only the newest estimate counts
+        if self.real_time and self.odom:  # only the newest estimate counts: skip the control steps behind it
             newest = max(self.odom)
             for j in [j for j in self.odom if j < newest]:
                 del self.odom[j]
             if newest > self.k:
+                self.skipped += (newest - self.k) // self.period
                 self.k = newest
             for j in [j for j in self.refs if j < self.k]:
                 del self.refs[j]
@@ -200,7 +203,8 @@ class ControllerNode(FlightNode):
 
     def run(self, executor: Any) -> None:
         self.serve(executor, self.finished, self.missing)
-        self.finish(executor, f"done after {self.k // self.period} control steps; {self.guard.summary()}")
+        skipped = f"; real time: {self.skipped} control steps skipped" if self.real_time else ""
+        self.finish(executor, f"done after {self.k // self.period} control steps{skipped}; {self.guard.summary()}")
 
 
 def main(args: list[str] | None = None) -> int:

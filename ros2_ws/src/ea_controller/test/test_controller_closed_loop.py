@@ -7,12 +7,13 @@ The plant here is ``ea_model.integrator.propagate`` (no disturbance), the contro
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
-from ea_controller.config import ControllerConfig
+from ea_controller.config import ControllerConfig, LqrConfig
 from ea_controller.indi import Controller
 from ea_model.integrator import propagate
 from ea_model.params import VehicleParams
@@ -110,18 +111,54 @@ def test_lqr_regulates_altitude_but_not_lateral_position(params: VehicleParams, 
     assert np.all(np.abs(errors[-1, 0:2] - (1.0, -0.5)) < 0.02)
 
 
-@pytest.mark.xfail(strict=True, reason=(
+class RotorSaturationError(AssertionError):
+    """The closed loop drove the rotors into saturation (what an unstable sampled loop ends in)."""
+
+
+def sampled_yaw_loop(params: VehicleParams, lqr: LqrConfig, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(continuous poles, discrete closed-loop matrix) of the LQR yaw loop linearized at hover, sampled at ``dt``.
+
+    Built by hand, not from the controller: yaw ψ̇ = r, J_z ṙ = τ - D_z r, actuator T τ̇ = u - τ; the command
+    u_k = J_z ν_k + D_z r_k (INDI at hover is NDI, the damping cancelled by the model) is held over the step,
+    with ν = -k_ψ ψ - k_r r the LQR of the double integrator with Bryson weights, in closed form:
+    k_ψ = √(q_ψ/ρ), k_r = √(q_r/ρ + 2 k_ψ) (q = 1/tolerance², ρ = 1/budget²). The step map is the exact
+    zero-order-hold discretization (matrix exponential of the augmented system).
+    """
+    from scipy.linalg import expm
+
+    rho = 1.0 / lqr.angular_acceleration_budget[2] ** 2
+    k_psi = math.sqrt(1.0 / lqr.angle_tolerance**2 / rho)
+    k_r = math.sqrt(1.0 / lqr.rate_tolerance**2 / rho + 2.0 * k_psi)
+    j, d, tau = params.inertia[2], params.rotational_damping[2], params.actuator_time_constant
+    a = np.array([[0.0, 1.0, 0.0], [0.0, -d / j, 1.0 / j], [0.0, 0.0, -1.0 / tau]])
+    b = np.array([[0.0], [0.0], [1.0 / tau]])
+    feedback = np.array([[j * k_psi, j * k_r - d, 0.0]])  # u = -feedback @ (ψ, r, τ)
+    augmented = np.zeros((4, 4))
+    augmented[0:3, 0:3], augmented[0:3, 3:4] = a, b
+    step = expm(augmented * dt)
+    return np.linalg.eigvals(a - b @ feedback), step[0:3, 0:3] - step[0:3, 3:4] @ feedback
+
+
+@pytest.mark.xfail(strict=True, raises=RotorSaturationError, reason=(
     "public-code LQR weights give K_ω,z ≈ 3001 1/s: with the 5 ms actuator lag sampled at 1 kHz the "
     "yaw loop (poles ≈ -100 ± 770j rad/s in continuous time) is unstable (spectral radius ≈ 1.04) "
     "and limit-cycles in rotor saturation"
 ))
 def test_lqr_yaw_loop_is_stable_at_one_kilohertz(params: VehicleParams, make_hover: HoverFactory) -> None:
+    # The explanation, computed (a wrong one fails this test outright: only RotorSaturationError is expected).
+    poles, loop = sampled_yaw_loop(params, LqrConfig(), 1e-3)
+    fast = poles[np.argmax(np.abs(poles.imag))]
+    assert abs(fast.real + 100.0) < 2.0 and abs(abs(fast.imag) - 770.0) < 5.0  # stable in continuous time
+    assert max(abs(np.linalg.eigvals(loop))) == pytest.approx(1.04, abs=0.005)  # unstable sampled at 1 kHz
+    _poles, fine = sampled_yaw_loop(params, LqrConfig(), 2e-4)
+    assert max(abs(np.linalg.eigvals(fine))) < 1.0  # stable at 0.2 ms (the dt of the altitude test above)
     target = make_hover(position=(0.0, 0.0, 1.0))
     x0 = make_state(np.array([0.0, 0.0, 1.0]), np.zeros(3), quat_from_euler_zyx(np.array([0.0, 0.0, 1e-4])),
                     np.zeros(3))
     cfg = dataclasses.replace(ControllerConfig(), virtual_input=VirtualInputLaw.LQR)
     _, states, _, saturated = simulate(params, cfg, x0, lambda t: target, 1.0, 1e-3)
-    assert not saturated
+    if saturated:
+        raise RotorSaturationError(f"rotors saturated on {len(saturated)} steps from t = {saturated[0]:.3f} s")
     assert np.max(np.abs(states[-200:, 11])) < 1e-4
 
 

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 from ea_model.config import ConfigError, Sections, spec
-from ea_model.vocabulary import CovariancePropagation
+from ea_model.vocabulary import AttitudeResidual, CovariancePropagation
 
 GROUPS = 4
 """Error-coordinate groups of three: position, body velocity, attitude, body rates."""
@@ -42,6 +42,17 @@ class EstimatorConfig:
         "discrete: P <- Phi P Phi^T + Q with Phi = exp(F dt) to third order (the filter); continuous_jacobian: "
         "P <- F P F^T + Q with the continuous Jacobian F, as the public code's S_Solve.m does (reproduces the "
         "code, not a recommended filter)",
+    )
+    first_update_step: int = spec(
+        0, "first step whose samples are fused: 0 = from t = 0 (the sensors sample at t = 0); 1 = the public "
+           "code (S_Solve.m's loop starts at its sample 2, so its first update is at t = dt). Samples of earlier "
+           "steps are dropped, not counted", minimum=0,
+    )
+    attitude_residual: AttitudeResidual = spec(
+        AttitudeResidual.ROTATION_VECTOR,
+        "attitude innovation: rotation_vector (log(q_hat^-1 q_meas), wrap-free) or paper_code_unwrapped_yaw (the "
+        "public code's quirk, S_Solve.m 34: its Euler yaw residual is not wrapped, so when measurement and "
+        "estimate straddle +-pi it carries an extra 2 pi; reproduces the code, not a recommended filter)",
     )
     period_steps: int = spec(
         1, "estimation period in physics steps: /odom is published every period_steps steps (every sample is "

@@ -25,6 +25,11 @@ follows the linearized error system eq:error_space, δ̇ = F δ + w:
 its methods update in place (the kernels are in :mod:`ea_estimator.ekf_kernels`); measurements
 arrive as the float vectors of their ROS messages (:mod:`ea_model.vectors`) or, for tests, one
 quantity at a time with its variance. A measurement rejected by the gate leaves x and P untouched.
+
+Two options reproduce the public code's filter, not recommended otherwise: ``estimator.first_update_step``
+(the code fuses from its sample 1, t = dt; :meth:`Estimator.fuse` drops the samples of earlier steps) and
+``estimator.attitude_residual: paper_code_unwrapped_yaw`` (the code's Euler yaw residual y - x̂ is not
+wrapped, S_Solve.m 34; see :meth:`Estimator.unwrapped_yaw_offset`).
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from ea_model.params import VehicleParams
 from ea_model.settings import InitialConditions
 from ea_model.state import ERROR_DIM, INPUT_DIM, STATE_DIM, difference, retract
 from ea_model.vectors import ODOM_POSE_COVARIANCE, ODOM_SIZE, ODOM_TWIST_COVARIANCE
-from ea_model.vocabulary import CovariancePropagation
+from ea_model.vocabulary import AttitudeResidual, CovariancePropagation
 
 from ea_estimator.config import EstimatorConfig
 from ea_estimator.ekf_kernels import (
@@ -66,6 +71,18 @@ SENSORS = ("gyro", "accel", "attitude", "position", "velocity")
 """Sensor names, in the fixed order in which the filter fuses them (rows of ``Estimator.stats``)."""
 
 MEASUREMENT_DIM = 3
+TWO_PI = 2.0 * math.pi
+
+
+def quaternion_yaw(q: np.ndarray) -> float:
+    """ZYX yaw ψ = atan2(R10, R00) in (-π, π] of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    return math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+
+
+def wrapped(angle: float) -> float:
+    """An angle (difference) mapped to (-π, π]."""
+    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 @lru_cache(maxsize=64)
@@ -134,6 +151,16 @@ class Estimator:
         self._no_vector = np.zeros(43)
         self._jac_h = np.zeros((3, ERROR_DIM))
         self._residual = np.empty(3)
+        self._first_update_step = config.first_update_step
+        self._code_yaw = config.attitude_residual == AttitudeResidual.PAPER_CODE_UNWRAPPED_YAW
+        start_yaw = quaternion_yaw(self.x[6:10])
+        self._yaw_memory = [start_yaw, start_yaw]  # the code's yaw of measurement and estimate at the last step
+
+    @property
+    def fuses_in_kernel(self) -> bool:
+        """True when :meth:`fuse` is exactly one ``fuse_kernel`` call at every step (no paper_code fusion option
+        set), so that a caller batching steps (ea_estimator.ekf_batch) may call the kernel directly."""
+        return self._first_update_step == 0 and not self._code_yaw
 
     @property
     def time(self) -> float:
@@ -152,13 +179,68 @@ class Estimator:
 
     def fuse(self, imu: np.ndarray | None, position: np.ndarray | None = None,
              velocity: np.ndarray | None = None) -> None:
-        """Fuse the step's messages (float vectors of /imu, /position, /velocity; None = not at this step)."""
+        """Fuse the step's messages (float vectors of /imu, /position, /velocity; None = not at this step).
+
+        Before ``estimator.first_update_step`` the samples are dropped (not fused, not counted).
+        """
+        if self.step_index < self._first_update_step:
+            return
         p = self.params
         none = self._no_vector
-        fuse_kernel(self.x, self.covariance, self.u_act, none if imu is None else imu, imu is not None,
-                    none if position is None else position, position is not None,
-                    none if velocity is None else velocity, velocity is not None, self.gate, p.packed,
+        if self._code_yaw and imu is not None and imu[4] >= 0.0:
+            self._fuse_with_unwrapped_yaw(imu, position, velocity)
+        else:
+            fuse_kernel(self.x, self.covariance, self.u_act, none if imu is None else imu, imu is not None,
+                        none if position is None else position, position is not None,
+                        none if velocity is None else velocity, velocity is not None, self.gate, p.packed,
+                        p.allocation, p.allocation_inverse, self.stats, self.last_nis, self._work)
+        if self._code_yaw:
+            self._yaw_memory[1] = quaternion_yaw(self.x[6:10])
+
+    def _fuse_with_unwrapped_yaw(self, imu: np.ndarray, position: np.ndarray | None,
+                                 velocity: np.ndarray | None) -> None:
+        """fuse_kernel's sequence (gyro, accelerometer, attitude, position, velocity) with the attitude innovation
+        plus :meth:`unwrapped_yaw_offset`; bit for bit fuse_kernel's result when the offset is zero."""
+        from ea_model.rotations import relative_rotation_vector_into
+
+        p = self.params
+        none = self._no_vector
+        rest = imu.copy()
+        rest[4] = -1.0  # the IMU's rates and specific force first: attitude marked not provided
+        fuse_kernel(self.x, self.covariance, self.u_act, rest, True, none, False, none, False, self.gate, p.packed,
                     p.allocation, p.allocation_inverse, self.stats, self.last_nis, self._work)
+        measured = np.array([imu[3], imu[0], imu[1], imu[2]])
+        relative_rotation_vector_into(self.x[6:10], measured, self._residual)
+        self._residual += self.unwrapped_yaw_offset(measured)
+        update_kernel(self.x, self.covariance, self._residual, float(imu[4]), BLOCK_ATTITUDE, self._jac_h, self.gate,
+                      ATTITUDE, self.stats, self.last_nis, self._work)
+        fuse_kernel(self.x, self.covariance, self.u_act, none, False, none if position is None else position,
+                    position is not None, none if velocity is None else velocity, velocity is not None, self.gate,
+                    p.packed, p.allocation, p.allocation_inverse, self.stats, self.last_nis, self._work)
+
+    def unwrapped_yaw_offset(self, measured: np.ndarray) -> np.ndarray:
+        """The 2π the public code's unwrapped Euler yaw residual adds to the wrap-free one (its quirk), as a
+        body-frame rotation vector; zero unless measurement and estimate straddle ±π. Records the measured yaw.
+
+        The code keeps Euler angles wrapped to [-π, π] after every step (S_Solve.m 41), propagates them, and
+        takes y - x̂ without wrapping (line 34): its yaw residual is ψ_y - ψ̂ with ψ_y = ψ_true(k-1) + Δψ_true
+        and ψ̂ = ψ̂(k-1) + Δψ̂ (values wrapped at the previous step plus the step's change), so it exceeds the
+        wrapped difference by 2π n when the two previous values lie on opposite sides of ±π. Here ψ̂(k-1) is
+        this filter's previous posterior yaw, and ψ_true(k-1), which a filter cannot see, is taken as the
+        previous measured yaw (equal to it without sensor noise). A yaw increment 2π n is the rotation about
+        the world z axis, which in body coordinates is R̂ᵀ e_z (the ψ̇ column of the Euler-rate-to-body-rate map).
+        """
+        measured_yaw = quaternion_yaw(measured)
+        previous_measured, previous_estimate = self._yaw_memory
+        code_measured = previous_measured + wrapped(measured_yaw - previous_measured)
+        code_estimate = previous_estimate + wrapped(quaternion_yaw(self.x[6:10]) - previous_estimate)
+        self._yaw_memory[0] = measured_yaw
+        turns = round((code_measured - code_estimate) / TWO_PI)
+        if turns == 0:
+            return np.zeros(3)
+        w, x, y, z = (float(v) for v in self.x[6:10])
+        world_z_in_body = np.array([2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)])
+        return TWO_PI * turns * world_z_in_body
 
     def count_stale(self, topic: str, vector: np.ndarray) -> None:
         """A sample delivered after its step (``sensor_delay``): counted as stale per quantity, not fused.

@@ -5,7 +5,10 @@ is stamped t_k (ea_model.sensor_schedule: rates, outages, faults) has arrived, t
 and, every estimator.period_steps steps, odom(t_k) is published (pose covariance over position and
 world-axes attitude, full 6x6 twist covariance). Prediction to t_{k+1} uses the command held over
 step k: cmd(t_j) of the last control instant j <= k, which in lockstep it waits for at control
-instants; in real time it never waits and uses the newest command it has. A sample stamped before
+instants; in real time it never waits and uses the newest command it has. Real time also catches up
+instead of queueing: every step whose samples are all in when the node wakes is fused in one batch (one
+kernel call, ea_estimator.catch_up) and only the newest estimation step of the batch publishes its odom
+(nobody needs an older estimate in real time; the recorder records what was published). A sample stamped before
 the current step (a sensor_delay fault) is counted stale, not fused. The node ends after the done
 manifest on sim/step.
 """
@@ -34,6 +37,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStam
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
 
+from ea_estimator.catch_up import StepBatch
 from ea_estimator.config import SECTIONS as ESTIMATOR_SECTIONS
 from ea_estimator.config import EstimatorConfig
 from ea_estimator.ekf import Estimator
@@ -74,12 +78,17 @@ class EstimatorNode(FlightNode):
         self.listen(CMD, WrenchStamped, "wrench", self._on_cmd)
         self.listen(SIM_STEP, DiagnosticArray, None, self._on_manifest)
         self._template: bytes | None = None
+        self.batch = StepBatch(self.estimator)
+        self.largest_batch = 0  # real time: most steps fused in one batch
+        self.newest_sample: dict[str, int] = {}  # newest stamp step received per sensor topic
+        self.lost_samples = 0  # real time: scheduled samples that never arrived (fused without them)
+        self.skipped_odom = 0  # real time: estimation steps fused in a batch without their own odom
 
     def _on_manifest(self, _k: int, payload: Any) -> None:
         manifest = decode_manifest(payload)
         if manifest is not None:
             self.done_steps = manifest.steps
-            self._advance()
+            self.poke()
 
     def _on_sample(self, topic: str, k: int, values: np.ndarray) -> None:
         # lockstep: the sim runs at most one control period ahead of the filter
@@ -90,7 +99,8 @@ class EstimatorNode(FlightNode):
             self.estimator.count_stale(topic, values)
             return
         self.samples[(k, topic)] = values
-        self._advance()
+        self.newest_sample[topic] = max(self.newest_sample.get(topic, -1), k)
+        self.poke()
 
     def _on_cmd(self, k: int, values: np.ndarray) -> None:
         # lockstep: cmd(t_j) is needed once the filter fused step j; real time: any command newer than the held one
@@ -98,7 +108,7 @@ class EstimatorNode(FlightNode):
         slack = self.steps if self.real_time else self.control_period
         if self.guard.admit(CMD.name, k, current, self.cmds.__contains__, slack):
             self.cmds[k] = np.array([values[2], values[3], values[4], values[5]])
-            self._advance()
+            self.poke()
 
     def _command_for(self, k: int) -> bool:
         """Set u_cmd to the command held over step k; False (lockstep) while cmd(t_k) has not arrived."""
@@ -118,8 +128,56 @@ class EstimatorNode(FlightNode):
                 del self.cmds[j]
         return True
 
+    def _complete_until(self) -> int:
+        """The last step from self.k on whose scheduled samples have all arrived (self.k - 1: none)."""
+        k = self.k
+        while self.done_steps is None or k < self.done_steps:
+            topics = self.schedule.topics_on_time(k) if k < self.schedule.steps else ()
+            # a missing sample older than the newest of its topic never comes (each topic arrives in order; a
+            # reader far behind loses the oldest of a KEEP_LAST queue): fuse the step without it, counted
+            if any((k, t) not in self.samples and self.newest_sample.get(t, -1) <= k for t in topics):
+                break
+            self.lost_samples += sum(1 for t in topics if (k, t) not in self.samples)
+            k += 1
+        return k - 1
+
+    def _advance_real_time(self) -> None:
+        """Real time: every complete step in one batch; odom only for the newest estimation step of it."""
+        last = self._complete_until()
+        if last < self.k:
+            return
+        publish = last - last % self.estimation_period  # the newest step of the batch that publishes
+        self.largest_batch = max(self.largest_batch, last + 1 - self.k)
+        if publish >= self.k:  # estimation steps in [self.k, publish]; only the newest gets its odom
+            self.skipped_odom += publish // self.estimation_period - (self.k - 1) // self.estimation_period - 1
+        for k in range(self.k, last + 1):
+            command = None
+            if not self.predicted:
+                self._command_for(k - 1)
+                command = self.u_cmd
+            imu = self.samples.pop((k, IMU.name), None)
+            position = self.samples.pop((k, POSITION.name), None)
+            velocity = self.samples.pop((k, VELOCITY.name), None)
+            if not self.floor:
+                self.batch.add(command, imu, position, velocity)
+            self.k, self.predicted = k + 1, False
+            if k == publish:
+                self.batch.run()
+                stamp = stamp_of_step(k, self.dt)
+                if self.floor:
+                    if self._template is None:
+                        self._template = self.layouts[ODOM.name].encode(0, self.estimator.odometry())
+                    self.send(ODOM, restamp(self._template, stamp))
+                else:
+                    self.send(ODOM, self.layouts[ODOM.name].encode(stamp, self.estimator.odometry()))
+        self.batch.run()
+        self.last_progress = time.monotonic()
+
     def _advance(self) -> None:
         if not self.ready:
+            return
+        if self.real_time:
+            self._advance_real_time()
             return
         estimator = self.estimator
         while self.done_steps is None or self.k < self.done_steps:
@@ -168,8 +226,12 @@ class EstimatorNode(FlightNode):
         self.serve(executor, self.finished, self.missing)
         counts = " ".join(f"{n}={c['accepted']}/{c['rejected']}/{c['stale']}"
                           for n, c in self.estimator.counters.items())
+        catch_up = (f"; real time: {self.batches} batches in {self.batch.kernel_calls} kernel calls, largest "
+                    f"{self.largest_batch} steps, {self.skipped_odom} estimation steps without their own odom, "
+                    f"{self.lost_samples} samples lost"
+                    if self.real_time else "")
         self.finish(executor, f"done after {self.k} steps; gate accepted/rejected/stale: {counts}; "
-                    f"{self.guard.summary()}")
+                    f"{self.guard.summary()}{catch_up}")
 
 
 def main(args: list[str] | None = None) -> int:

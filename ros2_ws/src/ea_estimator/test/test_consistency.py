@@ -5,6 +5,9 @@ then x <- x ⊕ w with w ~ N(0, diag(process_noise_std²)) per step, starting at
 sensors are drawn with the presets' σ and handed to the filter as the message vectors of a step
 (``messages`` fixture, conftest.py), as the sim publishes them. The filter starts at the nominal x0
 with P0. Measurement noise enters the filter as the variances the messages carry.
+
+This truth is the filter's own model. The NEES of *flown* flights (ea_sim's truth in the closed loop, and
+one graph flight) is tested in ea_bringup/test/test_bringup_consistency.py.
 """
 
 from __future__ import annotations

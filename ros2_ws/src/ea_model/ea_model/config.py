@@ -3,11 +3,12 @@
 The config dataclasses of every package are the one source of parameter names, types, ranges and
 defaults. A field is declared with :func:`spec` (description and allowed range) or, for a group of
 parameters, with :func:`section` (a nested dataclass under a dotted sub-prefix, e.g.
-``controller.lqr.``). ROS 2 params files (``/**: ros__parameters:`` with nested maps) flatten into
-dotted names such as ``vehicle.mass``; :func:`from_params` builds a dataclass from such a flat
-mapping, :func:`to_params` flattens it back, and :func:`field_specs` gives what a node needs to
-declare each parameter with a ``ParameterDescriptor``. Unknown names are refused by
-:func:`check_known` with the file, the key and the allowed names.
+``controller.lqr.``). ROS 2 params files (``/**: ros__parameters:`` with nested maps; no node-named
+sections, see :func:`params_from_document`) flatten into dotted names such as ``vehicle.mass``;
+:func:`from_params` builds a dataclass from such a flat mapping, :func:`to_params` flattens it back,
+and :func:`field_specs` gives what a node needs to declare each parameter with a
+``ParameterDescriptor``. Unknown names are refused by :func:`check_known` with the file, the key and
+the allowed names.
 
 Field types: ``bool``, ``int``, ``float``, ``str``, a :class:`enum.StrEnum` of
 :mod:`ea_model.vocabulary` (values are checked against its members) and ``tuple[T, ...]`` of those.
@@ -291,12 +292,8 @@ def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
     return tree
 
 
-def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
-    """Read a ROS 2 params file into flat dotted names.
-
-    Parameters under the ``/**`` wildcard apply to every node; a section named after
-    ``node_name`` (if given) is merged on top, exactly as ``--params-file`` would.
-    """
+def load_params_file(path: str | Path) -> dict[str, Any]:
+    """Read a ROS 2 params file into flat dotted names (its one ``/**`` section; see :func:`params_from_document`)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"params file {path} does not exist")
@@ -304,22 +301,39 @@ def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str
         document = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
         raise ConfigError(f"params file {path} is not valid YAML: {err}") from err
-    return params_from_document(document, str(path), node_name)
+    return params_from_document(document, str(path))
 
 
-def params_from_document(document: Any, source: str, node_name: str | None = None) -> dict[str, Any]:
-    """The flat parameters of an already parsed params-file document (see :func:`load_params_file`)."""
+def params_from_document(document: Any, source: str) -> dict[str, Any]:
+    """The flat parameters of an already parsed params-file document: its ``/**: ros__parameters:`` section.
+
+    Any other section is refused, never skipped: in ROS a node-named section (``ea_controller:``) applies
+    to that node only, but a flight has one configuration, shared by every node and by the core backend
+    (bit-identical to the graph), so a parameter cannot differ between nodes.
+    """
     if not isinstance(document, Mapping):
         raise ConfigError(f"params file {source}: top level must be a map of node names")
-    flat: dict[str, Any] = {}
-    for node in (WILDCARD_NODE, node_name):
-        if node is None or node not in document:
-            continue
-        body = document[node]
-        if not isinstance(body, Mapping) or "ros__parameters" not in body:
-            raise ConfigError(f"params file {source}: section '{node}' lacks 'ros__parameters'")
-        flat.update(flatten(body["ros__parameters"]))
-    return flat
+    others = [str(node) for node in document if node != WILDCARD_NODE]
+    if others:
+        raise ConfigError(f"params file {source}: section '{others[0]}' is not allowed, only '{WILDCARD_NODE}': one "
+                          "flight configuration is shared by every node and by the core backend, so no parameter "
+                          "may apply to one node only")
+    if WILDCARD_NODE not in document:
+        return {}
+    body = document[WILDCARD_NODE]
+    if not isinstance(body, Mapping) or "ros__parameters" not in body:
+        raise ConfigError(f"params file {source}: section '{WILDCARD_NODE}' lacks 'ros__parameters'")
+    extra = [str(key) for key in body if key != "ros__parameters"]
+    if extra:
+        raise ConfigError(f"params file {source}: section '{WILDCARD_NODE}' has '{extra[0]}'; only "
+                          "'ros__parameters' is allowed there")
+    parameters = body["ros__parameters"]
+    if parameters is None:
+        return {}
+    if not isinstance(parameters, Mapping):
+        raise ConfigError(f"params file {source}: '{WILDCARD_NODE}: ros__parameters' must be a map of parameters, "
+                          f"not {parameters!r}")
+    return flatten(parameters)
 
 
 def coerce_to_specs(flat: Mapping[str, Any], specs: FieldSpecs) -> dict[str, Any]:

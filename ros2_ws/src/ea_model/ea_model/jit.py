@@ -40,6 +40,7 @@ KERNEL_MODULES = (
     "ea_sim.plant",
     "ea_sim.sensors",
     "ea_estimator.ekf_kernels",
+    "ea_estimator.ekf_batch",
     "ea_controller.control_kernels",
     "ea_ros.validation",
     "ea_analysis.metrics",

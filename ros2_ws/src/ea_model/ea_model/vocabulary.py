@@ -126,3 +126,20 @@ class StateSource(StrEnum):
 
     ESTIMATE = "estimate"
     TRUTH = "truth"
+
+
+class ReferenceConstruction(StrEnum):
+    """How the reference attitude and rates follow from the flat outputs: exact differential flatness, or the
+    public code's f_Trajectory.m (roll/pitch split of the yaw-frame acceleration, numerical rates)."""
+
+    FLATNESS = "flatness"
+    PAPER_CODE = "paper_code"
+
+
+class AttitudeResidual(StrEnum):
+    """The EKF's attitude innovation: the wrap-free rotation vector log(q̂* q_meas), or that plus the 2π the
+    public code's unwrapped Euler yaw difference carries across ±π (S_Solve.m 34: the code's quirk, not a
+    recommendation)."""
+
+    ROTATION_VECTOR = "rotation_vector"
+    PAPER_CODE_UNWRAPPED_YAW = "paper_code_unwrapped_yaw"

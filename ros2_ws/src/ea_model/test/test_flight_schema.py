@@ -126,6 +126,46 @@ def test_initial_conditions_in_a_preset_are_refused(tmp_path: Path, key: str) ->
         flight_config(str(path))
 
 
+@pytest.mark.parametrize("node", ["ea_controller", "/ea_controller", "/**/ea_controller"])
+@pytest.mark.parametrize("with_wildcard", [True, False])
+def test_node_named_section_is_refused_naming_file_section_and_why(tmp_path: Path, node: str,
+                                                                   with_wildcard: bool) -> None:
+    """ROS would apply a node-named section to that node only; a flight has one configuration for every node
+    and for the core backend, so the file is refused (never read with the section skipped)."""
+    document = preset_document(CONFIG_DIR / "paper_text.yaml") if with_wildcard else {}
+    document[node] = {"ros__parameters": {"controller": {"mode": "ea"}}}
+    path = write_preset(tmp_path, document, "per_node.yaml")
+    with pytest.raises(ConfigError) as error:
+        flight_config(str(path))
+    message = str(error.value)
+    assert "\n" not in message
+    for needle in (str(path), f"section '{node}' is not allowed", "only '/**'", "shared by every node",
+                   "core backend"):
+        assert needle in message, (needle, message)
+    with pytest.raises(ConfigError, match=f"section '{re.escape(node)}' is not allowed"):  # a stored params text too
+        config_from_params_text(yaml.safe_dump(document), "stored")
+
+
+def test_wildcard_section_holds_only_ros_parameters(tmp_path: Path) -> None:
+    document = preset_document(CONFIG_DIR / "paper_text.yaml")
+    document["/**"]["parameters"] = {"seed": 3}  # sic: beside ros__parameters, ROS would not read it
+    path = write_preset(tmp_path, document, "beside.yaml")
+    with pytest.raises(ConfigError, match=re.escape(str(path)) + r".*'/\*\*' has 'parameters'; only 'ros__parameters'"):
+        flight_config(str(path))
+    empty = write_preset(tmp_path, {"/**": {"ros__parameters": None}}, "empty.yaml")
+    assert flight_config(str(empty)).to_flat() == flight_config(str(write_preset(tmp_path, {}, "none.yaml"))).to_flat()
+    listed = write_preset(tmp_path, {"/**": {"ros__parameters": [1, 2]}}, "listed.yaml")
+    with pytest.raises(ConfigError, match=r"ros__parameters' must be a map"):
+        flight_config(str(listed))
+
+
+def test_node_prefixed_override_is_refused_with_the_reason() -> None:
+    with pytest.raises(ConfigError, match=r"override ea_controller\.controller\.mode:='ea': a node prefix "
+                                          r"\('ea_controller\.'\) is not allowed: one flight configuration is shared "
+                                          r"by every node.*set 'controller\.mode'"):
+        flight_config("paper_text", ["ea_controller.controller.mode:=ea"])
+
+
 def test_unknown_override_is_refused_naming_it() -> None:
     with pytest.raises(ConfigError, match=r"controller\.mdoe.*did you mean 'controller\.mode'"):
         flight_config("paper_text", ["controller.mdoe:=ea"])

@@ -13,7 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from ea_model.config import ConfigError, Sections, check_value, spec
-from ea_model.vocabulary import ReferenceKind, ReferenceStart, YawMode
+from ea_model.vocabulary import ReferenceConstruction, ReferenceKind, ReferenceStart, YawMode
 
 PREFIX = "reference."
 
@@ -27,6 +27,8 @@ class ReferenceConfig:
     Defaults mirror ``config/paper_text.yaml``. ``step_rise_s`` and ``yaw_mode`` are additions of
     this package (not in the paper): the paper's lateral velocity *step* is smoothed over
     ``step_rise_s`` so that its acceleration is not a Dirac, and ``yaw_mode`` picks the heading.
+    ``construction`` and ``gradient_step_s`` choose how attitude and rates follow from the flat
+    outputs: exact flatness (default), or the public code's f_Trajectory.m (:mod:`ea_reference.paper_code`).
     """
 
     kind: ReferenceKind = spec(
@@ -60,6 +62,19 @@ class ReferenceConfig:
     yaw_mode: YawMode = spec(
         YawMode.TANGENT,
         "lemniscate heading: tangent to the horizontal path (continuous) or zero",
+    )
+    construction: ReferenceConstruction = spec(
+        ReferenceConstruction.FLATNESS,
+        "attitude and rates of the reference: flatness (exact, R from the thrust direction and the yaw, rates "
+        "and angular acceleration in closed form) or paper_code (the public code's f_Trajectory.m: roll/pitch "
+        "from the yaw-frame acceleration, not ZYX-exact; Euler rates by numerical differences; reproduces the "
+        "code, not a recommended reference)",
+    )
+    gradient_step_s: float = spec(
+        0.001,
+        "paper_code construction: spacing h of f_Trajectory.m's numerical gradient [s] (central differences, "
+        "one-sided at t = 0; the code differentiates on its solution grid, h = dt = 0.001 s); unused by flatness",
+        minimum=0.0, exclusive_minimum=True,
     )
     step_velocity_mps: float = spec(5.0, "lateral_step: commanded v_ref,y [m/s] (sign = direction)")
     step_start_s: float = spec(2.0, "lateral_step: time of the rising edge (mid-rise) [s]", minimum=0.0)

@@ -12,6 +12,11 @@ with ``at(t, params)``.
 
 Start modes apply to the lemniscate only: ``hover`` and ``lateral_step`` start at rest by
 construction, so ``start`` is ignored for them (a time-scaling ramp would only delay the step).
+
+``reference.construction`` picks how attitude, body velocity and rates follow from the flat outputs:
+``flatness`` (exact, :mod:`ea_reference.flatness`) or ``paper_code`` (the public code's f_Trajectory.m,
+:mod:`ea_reference.paper_code`); position, velocity, acceleration, jerk, snap, the flat yaw and the
+thrust m |ξ̈ + g e_z| are the same in both.
 """
 
 from __future__ import annotations
@@ -34,11 +39,12 @@ from ea_model.vectors import (
     SETPOINT_SIZE,
     SETPOINT_VELOCITY,
 )
-from ea_model.vocabulary import ReferenceKind, ReferenceStart, YawMode
+from ea_model.vocabulary import ReferenceConstruction, ReferenceKind, ReferenceStart, YawMode
 
 from ea_reference._ops import ARRAY, SCALAR, Num, Ops
 from ea_reference.config import ReferenceConfig
 from ea_reference.flatness import flat_attitude
+from ea_reference.paper_code import code_attitude
 from ea_reference.trajectories import (
     PositionJet,
     YawJet,
@@ -203,6 +209,8 @@ class Reference:
         """
         vehicle = self.params if params is None else params
         t = float(t)
+        if self.config.construction == ReferenceConstruction.PAPER_CODE:  # pointwise differences: one vectorized row
+            return self.sample(np.array([t]), vehicle).state(0)
         (p, v, a, j, s), (psi, dpsi, ddpsi) = self._flat(t, SCALAR)
         att = flat_attitude(a, j, s, psi, dpsi, ddpsi, vehicle.gravity, SCALAR)
         b1, b2, b3 = att.b1, att.b2, att.b3
@@ -246,15 +254,26 @@ class Reference:
         t = np.asarray(times, dtype=float).reshape(-1)
         n = t.shape[0]
         (p, v, a, j, s), (psi, dpsi, ddpsi) = self._flat(t, ARRAY)
-        att = flat_attitude(a, j, s, psi, dpsi, ddpsi, vehicle.gravity, ARRAY)
-        b1, b2, b3 = _stack(att.b1, n), _stack(att.b2, n), _stack(att.b3, n)
-        rotation = np.stack([b1, b2, b3], axis=-1)
         velocity = _stack(v, n)
-        euler = np.column_stack([
-            np.arctan2(b2[:, 2], b3[:, 2]),
-            np.arcsin(np.clip(-b1[:, 2], -1.0, 1.0)),
-            np.arctan2(b1[:, 1], b1[:, 0]),
-        ])
+        if self.config.construction == ReferenceConstruction.PAPER_CODE:
+            code = code_attitude(self._flat, t, vehicle.gravity, self.config.gradient_step_s)
+            acceleration = _stack(a, n)
+            lift = acceleration + np.array([0.0, 0.0, vehicle.gravity])
+            rotation, euler, body_velocity = code.rotation, code.euler, code.body_velocity
+            body_rates, body_angular_acceleration = code.body_rates, code.body_angular_acceleration
+            specific_thrust: Any = np.sqrt(np.sum(lift * lift, axis=1))
+        else:
+            att = flat_attitude(a, j, s, psi, dpsi, ddpsi, vehicle.gravity, ARRAY)
+            b1, b2, b3 = _stack(att.b1, n), _stack(att.b2, n), _stack(att.b3, n)
+            rotation = np.stack([b1, b2, b3], axis=-1)
+            euler = np.column_stack([
+                np.arctan2(b2[:, 2], b3[:, 2]),
+                np.arcsin(np.clip(-b1[:, 2], -1.0, 1.0)),
+                np.arctan2(b1[:, 1], b1[:, 0]),
+            ])
+            body_velocity = np.einsum("nji,nj->ni", rotation, velocity)
+            body_rates, body_angular_acceleration = _stack(att.body_rates, n), _stack(att.body_angular_acceleration, n)
+            specific_thrust = att.specific_thrust
         return ReferenceSamples(
             time=t,
             position=_stack(p, n),
@@ -267,10 +286,10 @@ class Reference:
             yaw_acceleration=np.broadcast_to(np.asarray(ddpsi, dtype=float), (n,)).copy(),
             rotation=rotation,
             euler=euler,
-            body_velocity=np.einsum("nji,nj->ni", rotation, velocity),
-            body_rates=_stack(att.body_rates, n),
-            body_angular_acceleration=_stack(att.body_angular_acceleration, n),
-            thrust=vehicle.mass * np.broadcast_to(np.asarray(att.specific_thrust, dtype=float), (n,)),
+            body_velocity=body_velocity,
+            body_rates=body_rates,
+            body_angular_acceleration=body_angular_acceleration,
+            thrust=vehicle.mass * np.broadcast_to(np.asarray(specific_thrust, dtype=float), (n,)),
         )
 
 

@@ -36,6 +36,8 @@ LOOKAHEAD = 64
 class ReferenceNode(FlightNode):
     """reference(t_k) for every control instant, published LOOKAHEAD control periods ahead of the clock."""
 
+    real_time_poll_s = 0.005  # off the critical path: it publishes LOOKAHEAD control periods ahead
+
     def __init__(self) -> None:
         extra = {"controller.period_steps": field_specs(ControllerConfig, "controller.")["controller.period_steps"],
                  "sim.duration_s": field_specs(PlantConfig, "sim.")["sim.duration_s"]}
@@ -56,7 +58,7 @@ class ReferenceNode(FlightNode):
 
     def _on_clock(self, k: int, _values: Any) -> None:
         self.clock_step = max(self.clock_step, k)
-        self._advance()
+        self.poke()
 
     def _on_manifest(self, _k: int, payload: Any) -> None:
         manifest = decode_manifest(payload)

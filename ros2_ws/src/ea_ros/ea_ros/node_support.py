@@ -28,7 +28,7 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ea_ros.protocol import layouts, step_of_stamp
-from ea_ros.topics import REAL_TIME_DEPTH, Qos, Topic
+from ea_ros.topics import BY_NAME, CLOCK, REAL_TIME_DEPTH, SIM_TIME_ROLES, Qos, Role, Topic
 from ea_ros.validation import MessageGuard, validate
 
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
@@ -57,7 +57,10 @@ def qos_for(topic: Topic, real_time: bool) -> QoSProfile:
 PARAMETER_EVENT_SUBSCRIBERS_ENV = "EA_PARAMETER_EVENT_SUBSCRIBERS"
 
 #: Node names of the flight graph's processes (whose subscriptions count at start-up).
-GRAPH_NODE_NAMES = frozenset({"ea_sim", "ea_estimator", "ea_reference", "ea_controller", "ea_recorder", "ea_replay"})
+_GRAPH_NODES = ("ea_sim", "ea_estimator", "ea_reference", "ea_controller", "ea_recorder", "ea_replay")
+INPUTS_SUFFIX = "_inputs"
+"""Real time: a node's subscriptions live on a companion node ``<name>_inputs`` that no executor serves (polled)."""
+GRAPH_NODE_NAMES = frozenset({*_GRAPH_NODES, *(name + INPUTS_SUFFIX for name in _GRAPH_NODES)})
 
 GRAPH_PARAMETERS: dict[str, tuple[Any, str]] = {
     "expected_subscribers": (
@@ -168,16 +171,76 @@ def spin(executor: Any, timeout_sec: float) -> None:
         raise KeyboardInterrupt(f"signal {_STOP_REQUESTS[0]}")
 
 
+def drain(executor: Any, received: Callable[[], int], limit: int = 10_000) -> int:
+    """Take every message already pending; the number taken (``received()`` counts the node's messages).
+
+    rclpy's EventsExecutor runs one queued event per ``spin_once`` — all pending messages of *one*
+    subscription (measured: 500 pending messages in one call, 3.7 µs each) — and a spin that finds
+    nothing costs ~110 µs here. So: spin without waiting until a spin hands over no message.
+    """
+    start = received()
+    for _ in range(limit):
+        before = received()
+        spin(executor, 0.0)
+        if received() == before:
+            break
+    return received() - start
+
+
+REAL_TIME_POLL_S = 0.0001
+"""Real time: how long a node whose inputs are all taken sleeps before it polls them again [s]."""
+REAL_TIME_SERVICE_S = 0.01
+"""Real time: how often a polling node serves its executor (parameter services, e.g. the controller's mode)."""
+
+RawInputs = list[tuple[Any, Callable[[bytes], None]]]
+"""Raw subscriptions with the callback each payload goes to."""
+
+
+def take_pending(inputs: RawInputs) -> int:
+    """Take every pending message of each raw subscription directly and hand it to its callback; the count.
+
+    This is what rclpy's executors do for a ready subscription (``handle.take_message``), without their
+    per-event cost (see :meth:`FlightNode.poll`); the executor's later events for these messages find none.
+    """
+    taken = 0
+    for subscription, on_payload in inputs:
+        while True:
+            with subscription.handle:
+                message = subscription.handle.take_message(subscription.msg_type, True)
+            if message is None:
+                break
+            on_payload(message[0])
+            taken += 1
+    return taken
+
+
+def inputs_node(node: Node) -> Node:
+    """The companion node that holds ``node``'s subscriptions in real time (same context and namespace; no
+    parameter services, no /rosout, no global arguments: it declares nothing and never runs on an executor)."""
+    import rclpy
+
+    return rclpy.create_node(node.get_name() + INPUTS_SUFFIX, namespace=node.get_namespace(), context=node.context,
+                             use_global_arguments=False, start_parameter_services=False, enable_rosout=False)
+
+
 class FlightNode(Node):
     """A node of the flight graph: schema parameters, graph parameters, raw wire I/O, lockstep serving.
 
     Subclasses build their ROS-free component from ``self.flat`` (the declared parameter values),
     create publishers with :meth:`advertise` and subscriptions with :meth:`listen`, implement
     ``_advance()`` (do every step whose inputs are complete, stamping ``last_progress``; a no-op until
-    ``ready``) and call :meth:`serve` from ``run``.
+    ``ready``), call :meth:`poke` from their handlers once an input is buffered, and call :meth:`serve`
+    from ``run``.
+
+    Lockstep: ``poke`` advances at once (each input may complete a step). Real time: handlers only
+    buffer; :meth:`serve` polls *every* message already pending (:meth:`poll`), then advances once — a
+    node that fell behind processes its whole backlog in one step over the batch and acts on the newest
+    state instead of working through stale steps one callback at a time (the lag of a burst does not
+    persist).
     """
 
     ready: bool = False
+    real_time_poll_s: float = REAL_TIME_POLL_S  # real time: sleep between polls that found nothing [s]
 
     def __init__(self, node_name: str, sections: Sections, extra: FieldSpecs | None = None) -> None:
         super().__init__(node_name)
@@ -196,6 +259,14 @@ class FlightNode(Node):
         self.guard = MessageGuard(self.get_logger())
         self.pubs: dict[str, Publisher] = {}
         self.published: Counter[str] = Counter()
+        self.received = 0  # messages handed to a handler (real time: tells when the pending ones are drained)
+        self.batches = 0  # real time: advances over drained batches
+        self._advance_requested = False
+        self._raw_inputs: RawInputs = []
+        # Real time: inputs are polled (see poll), on a companion node the executor does not serve, so that no
+        # executor event per message is ever queued (rclpy's EventsExecutor runs one event per spin: a backlog
+        # would be worked through one message at a time).
+        self.inputs_node = inputs_node(self) if self.real_time else None
         self.last_progress = time.monotonic()
 
     # ------------------------------------------------------------------ wire
@@ -221,6 +292,7 @@ class FlightNode(Node):
         dt = self.dt
 
         def on_payload(payload: bytes) -> None:
+            self.received += 1
             if layout is None:
                 handler(0, payload)  # type: ignore[arg-type]
                 return
@@ -241,7 +313,20 @@ class FlightNode(Node):
                     return
             handler(k, values)
 
-        self.create_subscription(message_type, topic.name, on_payload, qos_for(topic, self.real_time), raw=True)
+        owner = self if self.inputs_node is None else self.inputs_node
+        subscription = owner.create_subscription(message_type, topic.name, on_payload, qos_for(topic, self.real_time),
+                                                 raw=True)
+        self._raw_inputs.append((subscription, on_payload))
+
+    def poll(self) -> int:
+        """Take every pending message of every subscription directly (no executor); the number taken.
+
+        Real time on a small machine: rclpy's EventsExecutor costs ~40 µs per message event and ~110 µs for a
+        spin that finds nothing (measured here), and once a node is behind it works through its backlog one
+        event per spin; a direct take costs ~23 µs per message and ~4 µs when there is none, and takes a whole
+        backlog at once. Real-time nodes keep their subscriptions on their :func:`inputs_node` and poll them.
+        """
+        return take_pending(self._raw_inputs)
 
     # ------------------------------------------------------------------ serving
 
@@ -275,11 +360,42 @@ class FlightNode(Node):
                 return
             if time.monotonic() > deadline:
                 text = ", ".join(f"{t} ({have}/{n} subscribers)" for t, (have, n) in sorted(missing.items()))
-                raise RuntimeError(f"{self.get_name()}: start-up timeout after {timeout_s:g} s waiting for {text}")
+                absent = self._absent_subscribers(missing)
+                hint = (f"; not in the graph: {', '.join(absent)} (not started, hung or crashed: see its log)"
+                        if absent else "")
+                raise RuntimeError(f"{self.get_name()}: start-up timeout after {timeout_s:g} s waiting for {text}"
+                                   f"{hint}")
             spin(executor, 0.01)
+
+    def _absent_subscribers(self, topics: Mapping[str, object]) -> list[str]:
+        """The graph nodes that should subscribe one of ``topics`` (ea_ros.topics) but are not discovered at all."""
+        present = {name for name, namespace in self.get_node_names_and_namespaces()
+                   if namespace == self.get_namespace()}
+        wanted: set[str] = set()
+        for name in topics:
+            topic = BY_NAME.get(name)
+            if topic is None:
+                continue
+            roles = (*topic.subscribers, *(SIM_TIME_ROLES if topic is CLOCK else ()))
+            wanted |= {f"ea_{role.value}" for role in roles if role != Role.REPLAY}
+        return sorted(wanted - present)
 
     def _advance(self) -> None:
         raise NotImplementedError
+
+    def destroy_node(self) -> None:
+        """Destroy the real-time inputs node with this one."""
+        if self.inputs_node is not None:
+            self.inputs_node.destroy_node()
+            self.inputs_node = None
+        super().destroy_node()
+
+    def poke(self) -> None:
+        """An input was buffered: advance now (lockstep) or once the pending messages are drained (real time)."""
+        if self.real_time:
+            self._advance_requested = True
+        else:
+            self._advance()
 
     def serve(self, executor: Any, done: Callable[[], bool], waiting_for: Callable[[], str]) -> None:
         """Match the subscribers, then spin until ``done()``; a step that makes no progress for
@@ -289,8 +405,20 @@ class FlightNode(Node):
         self._advance()
         started = self.last_progress = time.monotonic()
         step_timeout = self.graph["step_timeout_s"]
+        last_spin = time.monotonic()
         while not done():
-            spin(executor, 0.05)
+            if self.real_time:  # poll every input, advance once over all that came; serve the executor at 100 Hz
+                if self.poll():
+                    self._advance_requested = False
+                    self.batches += 1
+                    self._advance()
+                else:
+                    time.sleep(self.real_time_poll_s)
+                if time.monotonic() - last_spin > REAL_TIME_SERVICE_S:
+                    last_spin = time.monotonic()
+                    spin(executor, 0.0)
+            else:
+                spin(executor, 0.05)
             # the first step may wait for a slow start of the others (loading compiled kernels): start-up timeout
             timeout = step_timeout if self.last_progress > started else max(step_timeout,
                                                                              self.graph["startup_timeout_s"])

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from ea_bag.codec import (
@@ -106,10 +107,12 @@ class Manifest:
     steps: int
     counts: dict[str, int] = field(default_factory=dict)  # messages published per topic (relative names)
     reason: str = ""  # why the run ended early, if it did
-    late_steps: int = 0  # real time: control steps whose command missed its deadline
+    late_steps: int = 0  # real time: control instants whose command missed its deadline (ea_sim.command_latency)
     control_steps: int = 0  # control instants flown
-    max_lag_s: float = 0.0  # real time: largest command latency (arrival - t_k) on the wall clock
+    max_lag_s: float = 0.0  # real time: largest command latency (first command at least as new as t_k - t_k), wall
     real_time: bool = False
+    skipped_control_steps: int = 0  # real time: control instants the controller jumped over (it was behind)
+    p99_lag_s: float = 0.0  # real time: 99th percentile of the command latency
 
 
 def encode_manifest(manifest: Manifest, dt: float) -> bytes:
@@ -117,7 +120,9 @@ def encode_manifest(manifest: Manifest, dt: float) -> bytes:
     pairs = [("step", str(manifest.steps)), ("topics", ""), ("done", "true"), ("steps", str(manifest.steps)),
              ("reason", manifest.reason), ("real_time", "true" if manifest.real_time else "false"),
              ("control_steps", str(manifest.control_steps)), ("late_steps", str(manifest.late_steps)),
-             ("max_lag_s", repr(float(manifest.max_lag_s)))]
+             ("max_lag_s", repr(float(manifest.max_lag_s))),
+             ("skipped_control_steps", str(manifest.skipped_control_steps)),
+             ("p99_lag_s", repr(float(manifest.p99_lag_s)))]
     pairs += [("count:" + topic, str(n)) for topic, n in sorted(manifest.counts.items())]
     return encode_diagnostics(stamp_of_step(manifest.steps, dt), "sim/step", "done", "ea_sim", 0, pairs)
 
@@ -129,7 +134,9 @@ def manifest_from_values(values: Mapping[str, str]) -> Manifest | None:
     counts = {key[len("count:"):].lstrip("/"): int(v) for key, v in values.items() if key.startswith("count:")}
     return Manifest(steps=int(values.get("steps", 0)), counts=counts, reason=values.get("reason", ""),
                     late_steps=int(values.get("late_steps", 0)), control_steps=int(values.get("control_steps", 0)),
-                    max_lag_s=float(values.get("max_lag_s", 0.0)), real_time=values.get("real_time") == "true")
+                    max_lag_s=float(values.get("max_lag_s", 0.0)), real_time=values.get("real_time") == "true",
+                    skipped_control_steps=int(values.get("skipped_control_steps", 0)),
+                    p99_lag_s=float(values.get("p99_lag_s", 0.0)))
 
 
 def decode_manifest(payload: bytes) -> Manifest | None:
@@ -170,3 +177,45 @@ def diagnostics_vector(values: Mapping[str, str]) -> np.ndarray:
             out[index] = 1.0 if values[key] == "true" else 0.0
     out[D_EA] = 1.0 if values.get("mode") == "ea" else 0.0
     return out
+
+
+# ------------------------------------------------------------------------------------ progress file
+
+
+class Progress(NamedTuple):
+    """The sim's progress, rewritten about once per wall second into ``$EA_PROGRESS_FILE`` (one line, fields in
+    this order); the supervisor's progress line and the tests read it."""
+
+    step: int  # steps flown
+    steps: int  # steps of the flight
+    wall_s: float  # wall time since the flight started
+    late_steps: int  # real time: late control instants so far
+    max_lag_s: float  # real time: largest command latency so far
+    skipped_control_steps: int = 0  # real time: control instants the controller jumped over so far
+    p99_lag_s: float = 0.0  # real time: 99th percentile of the command latency so far
+    sim_s: float = 0.0  # simulated time flown
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall second (0 before the first wall second)."""
+        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
+
+
+def format_progress(progress: Progress) -> str:
+    """The progress file's line."""
+    return (f"{progress.step} {progress.steps} {progress.wall_s:.3f} {progress.late_steps} {progress.max_lag_s:.6f} "
+            f"{progress.skipped_control_steps} {progress.p99_lag_s:.6f} {progress.sim_s:.6f}\n")
+
+
+def parse_progress(text: str) -> Progress | None:
+    """A progress line back (None for an empty or partial one; an older five-field line is read too)."""
+    fields = text.split()
+    if len(fields) not in (5, 8):
+        return None
+    try:
+        head = (int(fields[0]), int(fields[1]), float(fields[2]), int(fields[3]), float(fields[4]))
+        if len(fields) == 5:
+            return Progress(*head)
+        return Progress(*head, int(fields[5]), float(fields[6]), float(fields[7]))
+    except ValueError:
+        return None

@@ -1,7 +1,8 @@
 """ea_sim: the simulation node; it owns the clock and the true vehicle (wraps ea_sim.simulator.Simulator).
 
-At step k (t_k = k dt) it publishes clock(t_k), sim/ground_truth, sim/applied_wrench (the wrench the
-rotors deliver at t_k) and the sensor samples of t_k on imu, position, velocity; at control instants
+At step k (t_k = k dt) it publishes clock(t_k) (in real time every 10 ms of simulated time only),
+sim/ground_truth, sim/applied_wrench (the wrench the rotors deliver at t_k) and the sensor samples of t_k
+on imu, position, velocity; at control instants
 (k a multiple of controller.period_steps) it needs cmd(t_k), and odom(t_k) and reference(t_k) for
 the stop test, before it integrates to t_{k+1} (between control instants the command is held).
 After the last step it publishes the done manifest on sim/step. It starts only once every expected
@@ -10,11 +11,14 @@ subscriber matched.
 Lockstep (default): step k+1 waits for cmd(t_k), so the graph flies the ROS-free loop exactly.
 Real time (``real_time:=true``): step 0 runs in lockstep (the wall clock starts once its command is
 in: every node has loaded its kernels), then steps are paced by the wall clock; each physics step integrates
-with the newest command received (a command acts from the first step after it arrives: the graph's
-latency enters the flight, as on a vehicle). A command that has not arrived one control period
-after its stamp (the next control instant) is *late*; the node logs once per wall second whether the
-machine keeps up (late control steps, largest command latency) and puts ``late_steps`` and
-``max_lag_s`` into the done manifest.
+with the newest command received (zero-order hold; a command acts from the first step after it arrives:
+the graph's latency enters the flight, as on a vehicle). A node that fell behind catches up rather than
+working through a backlog (the estimator fuses every pending sample in one batch and publishes only the
+newest odom, the controller commands only its newest estimate), so a control instant may get no command
+of its own (*skipped*). Its latency is measured until the sim holds a command at least as new
+(ea_sim.command_latency); it is *late* past one control period. The node logs once per wall second
+whether the machine keeps up and puts ``late_steps``, ``skipped_control_steps``, ``max_lag_s`` and
+``p99_lag_s`` into the done manifest.
 """
 
 from __future__ import annotations
@@ -34,8 +38,8 @@ from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
 from ea_model.settings import InitialConditions, RunSettings
 from ea_model.vocabulary import StateSource
-from ea_ros.node_support import FlightNode, spin, spin_node
-from ea_ros.protocol import Manifest, encode_manifest, restamp, stamp_of_step
+from ea_ros.node_support import FlightNode, drain, spin, spin_node
+from ea_ros.protocol import Manifest, Progress, encode_manifest, format_progress, restamp, stamp_of_step
 from ea_ros.topics import (
     APPLIED_WRENCH,
     CLOCK,
@@ -54,11 +58,21 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from ea_sim.command_latency import CommandLatency, LatencySummary
 from ea_sim.config import SECTIONS as SIM_SECTIONS
 from ea_sim.simulator import Simulator
 
+REAL_TIME_CLOCK_S = 0.01
+"""Real time: the simulation clock is published every this many simulated seconds (rounded to whole steps)."""
+
+FLUSH_STEPS = 100
+"""Real time: the executor is spun every this many steps (its subscription events are taken by polling)."""
+
+LATENCY_FILE_ENV = "EA_LATENCY_FILE"
+"""If set (real time), the node writes the command latency of every control instant there at the end (CSV)."""
+
 PROGRESS_FILE_ENV = "EA_PROGRESS_FILE"
-"""If set, the node rewrites this file once per wall second with 'step steps wall_s late max_lag_s'."""
+"""If set, the node rewrites this file once per wall second with its progress (ea_ros.protocol.Progress)."""
 
 
 class SimNode(FlightNode):
@@ -85,9 +99,10 @@ class SimNode(FlightNode):
         self.odom_position: dict[int, np.ndarray] = {}
         self.reference_position: dict[int, np.ndarray] = {}
         self.step_now = 0
-        self.late_steps = 0
         self.control_steps = 0
-        self.max_lag_s = 0.0
+        # real time: /clock at most every REAL_TIME_CLOCK_S (6 subscribers: publishing it every 1 ms step was half
+        # of this node's time, measured with py-spy); lockstep: every step
+        self.clock_steps = max(1, round(REAL_TIME_CLOCK_S / self.dt)) if self.real_time else 1
         self._templates: dict[str, bytes] = {}
         for topic, kind in ((CLOCK, Clock), (GROUND_TRUTH, Odometry), (APPLIED_WRENCH, WrenchStamped), (IMU, Imu),
                             (POSITION, PoseWithCovarianceStamped), (VELOCITY, TwistWithCovarianceStamped),
@@ -134,15 +149,21 @@ class SimNode(FlightNode):
             self._publish_floor(k, stamp)
             return
         frame = sim.sense(k)
-        self.send(CLOCK, layouts[CLOCK.name].encode(stamp, _EMPTY))
-        self.send(GROUND_TRUTH, layouts[GROUND_TRUTH.name].encode(stamp, sim.truth))
-        self.send(APPLIED_WRENCH, layouts[APPLIED_WRENCH.name].encode(stamp, sim.applied_wrench))
+        if not self.real_time:
+            self.send(CLOCK, layouts[CLOCK.name].encode(stamp, _EMPTY))
+            self.send(GROUND_TRUTH, layouts[GROUND_TRUTH.name].encode(stamp, sim.truth))
+            self.send(APPLIED_WRENCH, layouts[APPLIED_WRENCH.name].encode(stamp, sim.applied_wrench))
         if frame.has_imu:
             self.send(IMU, layouts[IMU.name].encode(stamp, frame.imu))
         if frame.has_position:
             self.send(POSITION, layouts[POSITION.name].encode(stamp, frame.position))
         if frame.has_velocity:
             self.send(VELOCITY, layouts[VELOCITY.name].encode(stamp, frame.velocity))
+        if self.real_time:  # the samples first (the estimator waits for them), then what only the recorder needs
+            if k % self.clock_steps == 0:
+                self.send(CLOCK, layouts[CLOCK.name].encode(stamp, _EMPTY))
+            self.send(GROUND_TRUTH, layouts[GROUND_TRUTH.name].encode(stamp, sim.truth))
+            self.send(APPLIED_WRENCH, layouts[APPLIED_WRENCH.name].encode(stamp, sim.applied_wrench))
         for name, stamp_step, vector in frame.late:  # sensor_delay: true (older) stamps
             topic = {IMU.name: IMU, POSITION.name: POSITION, VELOCITY.name: VELOCITY}[name]
             self.send(topic, layouts[name].encode(stamp_of_step(stamp_step, self.dt), vector))
@@ -181,7 +202,12 @@ class SimNode(FlightNode):
                 missing = ", ".join(f"{name}(step {k})" for name, ok in seen.items() if not ok)
                 raise RuntimeError(f"ea_sim: timeout after {timeout:g} s at t = {k * self.dt:.3f} s waiting for "
                                    f"{missing}; suspect {blame}")
-            spin(executor, 0.05)
+            if self.real_time:  # real time: the inputs are polled (ea_ros.node_support.FlightNode.poll)
+                if not self.poll():
+                    time.sleep(self.real_time_poll_s)
+                spin(executor, 0.0)
+            else:
+                spin(executor, 0.05)
 
     def _fly_lockstep(self, executor: Any) -> tuple[int, str]:
         for k in range(self.steps):
@@ -203,6 +229,7 @@ class SimNode(FlightNode):
 
     def _fly_real_time(self, executor: Any) -> tuple[int, str]:
         dt, period = self.dt, self.period
+        self.latency = CommandLatency(self.steps // period + 1, period * dt)
         # Step 0 in lockstep: the wall clock starts once its command is in, i.e. once every node of the
         # critical path has loaded its compiled kernels and answered once (from a cold start the first
         # second would otherwise be late: measured 75 of the first 100 control steps).
@@ -211,20 +238,24 @@ class SimNode(FlightNode):
         self.control_steps += 1
         start = time.monotonic()
         self._start = start  # t_k is due at start + k dt
-        pending: dict[int, float] = {}  # control instant -> deadline (wall)
-        newest = self._apply_newest_command(-1, 0, pending)
+        self.latency.instant(0, start)
+        newest = self._apply_newest_command(-1)
         reason = self._stop_reason_real_time(0)
         if reason:
             return 1, reason
         self._report_progress(0)
         for k in range(1, self.steps):
             due = start + k * dt
-            while True:  # take messages until step k is due
-                now = time.monotonic()
-                if now >= due:
-                    break
-                spin(executor, due - now)
-            newest = self._apply_newest_command(newest, k, pending)
+            # Sleep to the step, then take everything pending (commands, estimates, references) directly: one
+            # wake-up per step instead of one per message. A command acts from the first step after it is
+            # taken, so its latency is measured to that instant. The executor (parameter services, stale
+            # events of the messages taken here) is served every FLUSH_STEPS steps.
+            if (wait := due - time.monotonic()) > 0.0:
+                time.sleep(wait)
+            self.poll()
+            if k % FLUSH_STEPS == 0:
+                drain(executor, self.received_count)
+            newest = self._apply_newest_command(newest)
             reason = self._stop_reason_real_time(k)
             if reason:
                 return k, reason
@@ -232,34 +263,28 @@ class SimNode(FlightNode):
                 self.sim.advance(self.u_cmd)  # t_{k-1} -> t_k under the newest command by now
             self._publish_step(k)
             if k % period == 0:
-                pending[k] = start + (k + period) * dt
+                self.latency.instant(k, due)
                 self.control_steps += 1
             self._report_progress(k)
         deadline = time.monotonic() + period * dt
-        while pending and time.monotonic() < deadline:  # the last control instants may still answer
-            spin(executor, 0.005)
-            newest = self._apply_newest_command(newest, self.steps, pending)
-        self.late_steps += len(pending)
+        while self.newest_cmd < (self.steps - 1) // period * period and time.monotonic() < deadline:
+            spin(executor, 0.005)  # the last control instant may still answer
+            newest = self._apply_newest_command(newest)
         return self.steps, ""
 
-    def _apply_newest_command(self, newest: int, k: int, pending: dict[int, float]) -> int:
-        """Real time: hold the newest command received (stamp ≤ k); record latencies and late commands."""
-        now = time.monotonic()
+    def received_count(self) -> int:
+        """Messages taken so far (for :func:`ea_ros.node_support.drain`)."""
+        return self.received
+
+    def _apply_newest_command(self, newest: int) -> int:
+        """Real time: hold the newest command received (zero-order hold); account every arrival's latency."""
         for j in sorted(self.cmds):
-            arrival = self.cmd_arrival.pop(j, now)
-            lag = arrival - (self._start + j * self.dt)
-            self.max_lag_s = max(self.max_lag_s, lag)
-            deadline = pending.pop(j, None)
-            if deadline is not None and arrival > deadline:
-                self.late_steps += 1
+            self.latency.command(j, self.cmd_arrival.pop(j))
             if j > newest:
                 newest = j
                 self.newest_cmd = j
                 self.u_cmd[:] = self.cmds[j]
             del self.cmds[j]
-        for j in [j for j, deadline in pending.items() if deadline < now]:
-            del pending[j]  # never came in time: late (its arrival, if any, still counts for the lag)
-            self.late_steps += 1
         return newest
 
     def _stop_reason_real_time(self, k: int) -> str:
@@ -277,8 +302,15 @@ class SimNode(FlightNode):
             for j in [j for j in buffer if j < k - 2 * self.period]:
                 del buffer[j]
         if reason:
-            reason += f" (real time: {self.late_steps} of {self.control_steps} control steps late)"
+            late = self.latency.summary(time.monotonic()).late_steps
+            reason += f" (real time: {late} of {self.control_steps} control steps late)"
         return reason
+
+    def _real_time_summary(self) -> LatencySummary:
+        latency = getattr(self, "latency", None)
+        if latency is None:  # lockstep (or before the flight): nothing is late
+            return LatencySummary(self.control_steps, 0, 0, 0.0, 0.0)
+        return latency.summary(time.monotonic())
 
     def _report_progress(self, k: int) -> None:
         now = time.monotonic()
@@ -286,13 +318,18 @@ class SimNode(FlightNode):
             return
         self._last_report = now
         wall = now - getattr(self, "_flight_start", now)
+        figures = self._real_time_summary()
         if self.real_time:
-            self.get_logger().info(f"real time: t = {k * self.dt:.1f} s, {self.late_steps} of {self.control_steps} "
-                                   f"control steps late, largest command latency {self.max_lag_s * 1e3:.1f} ms")
+            self.get_logger().info(
+                f"real time: t = {k * self.dt:.1f} s, {figures.late_steps} of {figures.control_steps} control steps "
+                f"late, {figures.skipped_control_steps} skipped, command latency p99 {figures.p99_lag_s * 1e3:.1f} ms,"
+                f" largest {figures.max_lag_s * 1e3:.1f} ms")
         if self._progress_file:
             tmp = self._progress_file + ".tmp"
             with open(tmp, "w") as handle:
-                handle.write(f"{k + 1} {self.steps} {wall:.3f} {self.late_steps} {self.max_lag_s:.6f}\n")
+                handle.write(format_progress(Progress(
+                    k + 1, self.steps, wall, figures.late_steps, figures.max_lag_s, figures.skipped_control_steps,
+                    figures.p99_lag_s, (k + 1) * self.dt)))
             os.replace(tmp, self._progress_file)
 
     def run(self, executor: Any) -> None:
@@ -306,13 +343,20 @@ class SimNode(FlightNode):
         if reason:
             self.get_logger().warning(f"stopping: {reason}")
         stepping = time.monotonic() - self._flight_start
-        done = Manifest(steps=steps, counts=dict(self.published), reason=reason, late_steps=self.late_steps,
-                        control_steps=self.control_steps, max_lag_s=self.max_lag_s, real_time=self.real_time)
+        if self.real_time:
+            self.latency.finish(time.monotonic())
+            if os.environ.get(LATENCY_FILE_ENV):
+                self.latency.write_trace(os.environ[LATENCY_FILE_ENV])
+        figures = self._real_time_summary()
+        done = Manifest(steps=steps, counts=dict(self.published), reason=reason, late_steps=figures.late_steps,
+                        control_steps=self.control_steps, max_lag_s=figures.max_lag_s, real_time=self.real_time,
+                        skipped_control_steps=figures.skipped_control_steps, p99_lag_s=figures.p99_lag_s)
         self.send(SIM_STEP, encode_manifest(done, self.dt))
         self._report_progress(steps - 1)
         sim_s = steps * self.dt
-        late = (f"; real time: {self.late_steps} of {self.control_steps} control steps late, largest command "
-                f"latency {self.max_lag_s * 1e3:.1f} ms" if self.real_time else "")
+        late = (f"; real time: {figures.late_steps} of {figures.control_steps} control steps late, "
+                f"{figures.skipped_control_steps} skipped, command latency p99 {figures.p99_lag_s * 1e3:.1f} ms, "
+                f"largest {figures.max_lag_s * 1e3:.1f} ms" if self.real_time else "")
         self.finish(executor, f"done: {steps} steps, {sim_s:g} s simulated in {stepping:.2f} s wall "
                     f"({stepping / sim_s if sim_s else 0.0:.2f} s wall per simulated s){late}; {self.guard.summary()}")
 
