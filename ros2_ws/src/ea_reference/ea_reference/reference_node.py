@@ -36,8 +36,6 @@ LOOKAHEAD = 64
 class ReferenceNode(FlightNode):
     """reference(t_k) for every control instant, published LOOKAHEAD control periods ahead of the clock."""
 
-    real_time_poll_s = 0.005  # off the critical path: it publishes LOOKAHEAD control periods ahead
-
     def __init__(self) -> None:
         extra = {"controller.period_steps": field_specs(ControllerConfig, "controller.")["controller.period_steps"],
                  "sim.duration_s": field_specs(PlantConfig, "sim.")["sim.duration_s"]}

@@ -188,9 +188,7 @@ def drain(executor: Any, received: Callable[[], int], limit: int = 10_000) -> in
 
 
 REAL_TIME_POLL_S = 0.0001
-"""Real time: how long a node whose inputs are all taken sleeps before it polls them again [s]."""
-REAL_TIME_SERVICE_S = 0.01
-"""Real time: how often a polling node serves its executor (parameter services, e.g. the controller's mode)."""
+"""Real time: how long a polling node whose inputs are all taken sleeps before it polls them again [s]."""
 
 RawInputs = list[tuple[Any, Callable[[bytes], None]]]
 """Raw subscriptions with the callback each payload goes to."""
@@ -233,14 +231,18 @@ class FlightNode(Node):
     from ``run``.
 
     Lockstep: ``poke`` advances at once (each input may complete a step). Real time: handlers only
-    buffer; :meth:`serve` polls *every* message already pending (:meth:`poll`), then advances once — a
-    node that fell behind processes its whole backlog in one step over the batch and acts on the newest
-    state instead of working through stale steps one callback at a time (the lag of a burst does not
-    persist).
+    buffer; the message that woke the node is followed by *every* message already pending (:meth:`poll`),
+    then the node advances once — a node that fell behind processes its whole backlog in one step over the
+    batch and acts on the newest state instead of working through stale steps one callback at a time (the
+    lag of a burst does not persist).
     """
 
     ready: bool = False
-    real_time_poll_s: float = REAL_TIME_POLL_S  # real time: sleep between polls that found nothing [s]
+    #: Real time: True = the node polls its inputs itself (the sim, which paces the flight: they live on an
+    #: :func:`inputs_node`); False = the executor wakes the node at a message and it then takes every other
+    #: pending one at once (:meth:`poll`) before it advances once.
+    polls_inputs: bool = False
+    real_time_poll_s: float = REAL_TIME_POLL_S  # real time, polling node: sleep between polls [s]
 
     def __init__(self, node_name: str, sections: Sections, extra: FieldSpecs | None = None) -> None:
         super().__init__(node_name)
@@ -263,10 +265,10 @@ class FlightNode(Node):
         self.batches = 0  # real time: advances over drained batches
         self._advance_requested = False
         self._raw_inputs: RawInputs = []
-        # Real time: inputs are polled (see poll), on a companion node the executor does not serve, so that no
-        # executor event per message is ever queued (rclpy's EventsExecutor runs one event per spin: a backlog
-        # would be worked through one message at a time).
-        self.inputs_node = inputs_node(self) if self.real_time else None
+        # Real time: a polling node keeps its inputs on a companion node the executor does not serve (no event
+        # per message is ever queued: rclpy's EventsExecutor runs one event per spin).
+        self.inputs_node = inputs_node(self) if self.real_time and self.polls_inputs else None
+        self._taking = False
         self.last_progress = time.monotonic()
 
     # ------------------------------------------------------------------ wire
@@ -313,18 +315,30 @@ class FlightNode(Node):
                     return
             handler(k, values)
 
+        def on_message(payload: bytes) -> None:  # real time, woken by the executor: take the whole backlog
+            on_payload(payload)
+            if self._taking:
+                return
+            self._taking = True
+            try:
+                self.poll()
+            finally:
+                self._taking = False
+            self._advance_if_requested()
+
         owner = self if self.inputs_node is None else self.inputs_node
-        subscription = owner.create_subscription(message_type, topic.name, on_payload, qos_for(topic, self.real_time),
+        callback = on_message if self.real_time and self.inputs_node is None else on_payload
+        subscription = owner.create_subscription(message_type, topic.name, callback, qos_for(topic, self.real_time),
                                                  raw=True)
         self._raw_inputs.append((subscription, on_payload))
 
     def poll(self) -> int:
         """Take every pending message of every subscription directly (no executor); the number taken.
 
-        Real time on a small machine: rclpy's EventsExecutor costs ~40 µs per message event and ~110 µs for a
-        spin that finds nothing (measured here), and once a node is behind it works through its backlog one
-        event per spin; a direct take costs ~23 µs per message and ~4 µs when there is none, and takes a whole
-        backlog at once. Real-time nodes keep their subscriptions on their :func:`inputs_node` and poll them.
+        Real time on a small machine: rclpy's EventsExecutor costs ~40 µs per message event, and once a node
+        is behind it works through its backlog one event per spin; a direct take costs ~23 µs per message and
+        ~4 µs when there is none, and takes a whole backlog at once; the executor's later events for messages
+        taken here find nothing (~11 µs each, in C++). Measured here.
         """
         return take_pending(self._raw_inputs)
 
@@ -390,6 +404,12 @@ class FlightNode(Node):
             self.inputs_node = None
         super().destroy_node()
 
+    def _advance_if_requested(self) -> None:
+        if self._advance_requested and self.ready:
+            self._advance_requested = False
+            self.batches += 1
+            self._advance()
+
     def poke(self) -> None:
         """An input was buffered: advance now (lockstep) or once the pending messages are drained (real time)."""
         if self.real_time:
@@ -405,20 +425,10 @@ class FlightNode(Node):
         self._advance()
         started = self.last_progress = time.monotonic()
         step_timeout = self.graph["step_timeout_s"]
-        last_spin = time.monotonic()
         while not done():
-            if self.real_time:  # poll every input, advance once over all that came; serve the executor at 100 Hz
-                if self.poll():
-                    self._advance_requested = False
-                    self.batches += 1
-                    self._advance()
-                else:
-                    time.sleep(self.real_time_poll_s)
-                if time.monotonic() - last_spin > REAL_TIME_SERVICE_S:
-                    last_spin = time.monotonic()
-                    spin(executor, 0.0)
-            else:
-                spin(executor, 0.05)
+            spin(executor, 0.05)
+            if self.real_time:
+                self._advance_if_requested()
             # the first step may wait for a slow start of the others (loading compiled kernels): start-up timeout
             timeout = step_timeout if self.last_progress > started else max(step_timeout,
                                                                              self.graph["startup_timeout_s"])

@@ -78,6 +78,8 @@ PROGRESS_FILE_ENV = "EA_PROGRESS_FILE"
 class SimNode(FlightNode):
     """Plant + sensors, stepped in lockstep (or in real time) with the rest of the graph."""
 
+    polls_inputs = True  # real time: it paces the flight, polling its inputs while it waits for the next step
+
     def __init__(self) -> None:
         controller_specs = field_specs(ControllerConfig, "controller.")
         extra = {name: controller_specs[name] for name in ("controller.period_steps", "controller.state_source")}
@@ -246,12 +248,12 @@ class SimNode(FlightNode):
         self._report_progress(0)
         for k in range(1, self.steps):
             due = start + k * dt
-            # Sleep to the step, then take everything pending (commands, estimates, references) directly: one
-            # wake-up per step instead of one per message. A command acts from the first step after it is
-            # taken, so its latency is measured to that instant. The executor (parameter services, stale
-            # events of the messages taken here) is served every FLUSH_STEPS steps.
-            if (wait := due - time.monotonic()) > 0.0:
-                time.sleep(wait)
+            # Wait for the step polling the inputs (commands, estimates, references) directly, every message of
+            # a backlog at once; a command acts from the first step after it is taken. The executor (parameter
+            # services) is served every FLUSH_STEPS steps.
+            while (wait := due - time.monotonic()) > 0.0:
+                self.poll()  # a command's arrival is timed within one poll period
+                time.sleep(min(wait, self.real_time_poll_s))
             self.poll()
             if k % FLUSH_STEPS == 0:
                 drain(executor, self.received_count)
