@@ -24,6 +24,8 @@
   <exec_depend>python3-distributed</exec_depend>  <!-- no rosdep key yet; pip: distributed (pinned in requirements.txt); the Dask sweep runner only -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>  <!-- an outside reader of the bags (test oracle) -->
   <test_depend>rclpy</test_depend>
   <test_depend>rcl_interfaces</test_depend>
   <test_depend>builtin_interfaces</test_depend>

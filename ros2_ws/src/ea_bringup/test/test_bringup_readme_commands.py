@@ -56,7 +56,9 @@ README_COMMANDS: dict[str, str | None] = {
         "--out {tmp}/pages/paper_length --page {tmp}/pages/paper_length.md",
     "./scripts/study.py --pages-only": "./scripts/study.py --pages-only --runs-csv results/indi/runs.csv "
                                        "--out {tmp}/pages/indi --page {tmp}/pages/indi.md",
+    "./scripts/public_code.py": "./scripts/public_code.py --help",  # 140 s simulated: its page is committed
     "./scripts/freq.py": "./scripts/freq.py --velocities 2 --presets paper_text --laws lqr --out {tmp}/freq",
+    "./scripts/layout_table.py --check README.md": "./scripts/layout_table.py --check README.md",
     "./scripts/bench.py": "./scripts/bench.py --steps 200 --graph-repeats 0 --no-scoring --no-main-command",
     "./scripts/bench.py --rotorpy-python PATH --real-time-s 60 --markdown docs/speed.md":
         "./scripts/bench.py --steps 200 --graph-repeats 0 --no-scoring --no-main-command --markdown {tmp}/speed.md",

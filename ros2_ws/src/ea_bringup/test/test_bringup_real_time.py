@@ -210,8 +210,9 @@ def test_a_node_that_never_starts_is_named_by_the_startup_timeout(tmp_path: Path
 
 _STUBBORN = """
 import signal, sys, time
-for name in sys.argv[1:]:
-    signal.signal(getattr(signal, name), signal.SIG_IGN)
+for item in sys.argv[1:]:  # NAME=ign | NAME=dfl (explicit: a parent may have started us with SIGINT ignored)
+    name, _, how = item.partition("=")
+    signal.signal(getattr(signal, name), signal.SIG_IGN if how == "ign" else signal.SIG_DFL)
 print("ready", flush=True)
 time.sleep(60)
 """
@@ -219,8 +220,9 @@ time.sleep(60)
 
 def test_stop_processes_escalates_by_pid_to_sigterm_then_sigkill() -> None:
     procs = {name: subprocess.Popen([sys.executable, "-c", _STUBBORN, *ignored], stdout=subprocess.PIPE, text=True)
-             for name, ignored in (("polite", ()), ("ignores_sigint", ("SIGINT",)),
-                                   ("ignores_both", ("SIGINT", "SIGTERM")))}
+             for name, ignored in (("polite", ("SIGINT=dfl", "SIGTERM=dfl")),
+                                   ("ignores_sigint", ("SIGINT=ign", "SIGTERM=dfl")),
+                                   ("ignores_both", ("SIGINT=ign", "SIGTERM=ign")))}
     for proc in procs.values():
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
     started = time.monotonic()
