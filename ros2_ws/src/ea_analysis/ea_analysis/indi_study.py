@@ -51,8 +51,8 @@ from ea_analysis.statistics import (
     stopped_count,
     stopped_text,
 )
-from ea_analysis.sweep import Job, plan, read_csv, write_csv
-from ea_analysis.sweep_report import INVOCATION_SETTINGS, REBUILT_SETTING, rebuilt_note
+from ea_analysis.sweep import Job, plan, write_csv
+from ea_analysis.sweep_report import INVOCATION_SETTINGS, REBUILT_SETTING, rebuild_source
 from ea_analysis.sweep_runner import DaskRunner, LocalRunner, Runner, default_workers, execute
 
 XDOT_SOURCES = tuple(s.value for s in XdotSource)
@@ -890,19 +890,10 @@ def rebuild_pages(options: StudyOptions, command: str, runs_csv: Path | None = N
     """The page, its figures, cells.csv and vs_model.csv again from a committed ``runs.csv`` (default
     ``<options.out>/runs.csv``), flying nothing; the facts of the invocation that flew the runs
     (:data:`INVOCATION_SETTINGS`) from the ``summary.json`` beside it."""
-    source = runs_csv or options.out / "runs.csv"
-    if not source.is_file():
-        say(f"study: --pages-only needs the per-run CSV {source}, which does not exist (fly the study first)")
+    loaded = rebuild_source("study", runs_csv or options.out / "runs.csv", options.readme, options.page, say)
+    if loaded is None:
         return 2
-    if options.readme is not None:
-        from ea_analysis.prose import check_block
-
-        check_block(options.readme, options.page.stem)
-    rows = sorted(read_csv(source), key=lambda r: r["name"])
-    summary_path = source.parent / "summary.json"
-    flown = json.loads(summary_path.read_text()).get("settings", {}) if summary_path.is_file() else {}
-    invocation = {key: str(flown[key]) for key in INVOCATION_SETTINGS if key in flown}
-    invocation[REBUILT_SETTING] = rebuilt_note(source, len(rows))
+    source, rows, invocation = loaded
     options.out.mkdir(parents=True, exist_ok=True)
     write_study_outputs(options, command, rows, invocation)
     say(f"rebuilt {options.page}, {options.out / 'cells.csv'}, {options.out / 'vs_model.csv'} from {source} "

@@ -241,25 +241,36 @@ def write_outputs(options: SweepOptions, command: str, rows: Sequence[Mapping[st
     return page
 
 
-def rebuild_pages(options: SweepOptions, command: str, runs_csv: Path | None = None, say: Printer = print) -> int:
-    """The page, its figures and the aggregate CSVs again from a committed ``runs.csv`` (default
-    ``<options.out>/runs.csv``), flying nothing. Beside it: ``graph_check.json`` (the graph check, kept) and
-    ``summary.json`` (the facts of the invocation that flew the runs, :data:`INVOCATION_SETTINGS`)."""
-    source = runs_csv or options.out / "runs.csv"
+def rebuild_source(what: str, source: Path, readme: Path | None, page: Path, say: Printer
+                   ) -> tuple[Path, list[dict[str, Any]], dict[str, str]] | None:
+    """For a --pages-only rebuild: (the per-run CSV, its rows by name, the settings of the invocation that flew
+    them from the ``summary.json`` beside it plus the rebuild note); None (said why) when the CSV is missing.
+    The README block of ``page`` is checked first when ``readme`` is given."""
     if not source.is_file():
-        say(f"sweep: --pages-only needs the per-run CSV {source}, which does not exist (fly the sweep first)")
-        return 2
-    if options.readme is not None:
+        say(f"{what}: --pages-only needs the per-run CSV {source}, which does not exist (fly the {what} first)")
+        return None
+    if readme is not None:
         from ea_analysis.prose import check_block
 
-        check_block(options.readme, options.page.stem)
+        check_block(readme, page.stem)
     rows = sorted(read_csv(source), key=lambda r: r["name"])
-    checks_path = source.parent / "graph_check.json"
-    checks = json.loads(checks_path.read_text()) if checks_path.is_file() else []
     summary_path = source.parent / "summary.json"
     flown = json.loads(summary_path.read_text()).get("settings", {}) if summary_path.is_file() else {}
     invocation = {key: str(flown[key]) for key in INVOCATION_SETTINGS if key in flown}
     invocation[REBUILT_SETTING] = rebuilt_note(source, len(rows))
+    return source, rows, invocation
+
+
+def rebuild_pages(options: SweepOptions, command: str, runs_csv: Path | None = None, say: Printer = print) -> int:
+    """The page, its figures and the aggregate CSVs again from a committed ``runs.csv`` (default
+    ``<options.out>/runs.csv``), flying nothing. Beside it: ``graph_check.json`` (the graph check, kept) and
+    ``summary.json`` (the facts of the invocation that flew the runs, :data:`INVOCATION_SETTINGS`)."""
+    loaded = rebuild_source("sweep", runs_csv or options.out / "runs.csv", options.readme, options.page, say)
+    if loaded is None:
+        return 2
+    source, rows, invocation = loaded
+    checks_path = source.parent / "graph_check.json"
+    checks = json.loads(checks_path.read_text()) if checks_path.is_file() else []
     options.out.mkdir(parents=True, exist_ok=True)
     write_outputs(options, command, rows, checks, invocation, source)
     say(f"rebuilt {options.page}, {options.out / 'aggregate.csv'}, {options.out / 'nees.csv'} from {source} "
