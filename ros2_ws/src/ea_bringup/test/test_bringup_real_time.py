@@ -4,8 +4,9 @@ the node, and a supervisor that stops what does not stop.
 Real processes (scripts/run.py or run_graph), LOCALHOST discovery, ROS_DOMAIN_IDs 222 (real time), 223 (a hung
 estimator), 224 (a node that never starts). Lateness is *forced* — the controller is SIGSTOPped for a known wall
 time — and read back from the sim's per-instant latency trace (``command_latency.csv``), the done manifest, the
-score and run.py's exit code. The real-time flight runs at a light setting (dt = 2 ms, control every 25 steps =
-50 ms, IMU and attitude at 50 Hz) so that the loaded CI machine keeps up outside the forced stop.
+score and run.py's exit code. The real-time flight runs at a light setting (dt = 2 ms, control every 20 steps =
+40 ms, IMU and attitude at 50 Hz: a sample at every control instant) so that the loaded CI machine keeps up
+outside the forced stop.
 """
 
 from __future__ import annotations
@@ -29,10 +30,10 @@ from ea_ros.topics import Role
 from processes import alive  # this folder
 
 SCRIPTS = Path(__file__).resolve().parents[4] / "scripts"
-PERIOD_STEPS = 25
+PERIOD_STEPS = 20
 DT = 0.002
 PERIOD_S = PERIOD_STEPS * DT
-STOP_S = 0.6  # the controller is stopped this long: about STOP_S / PERIOD_S = 12 control instants
+STOP_S = 0.6  # the controller is stopped this long: about STOP_S / PERIOD_S = 15 control instants
 LIGHT = ("-p", f"dt:={DT}", "--control-period-steps", str(PERIOD_STEPS), "--reference", "hover",
          *(item for rate in ("imu:=50", "attitude:=50", "position:=10", "velocity:=50")
            for item in ("-p", "sensors." + rate.replace(":=", ".rate_hz:="))))
@@ -109,7 +110,7 @@ def test_forced_lateness_is_counted_and_fails_the_run(stopped_controller_flight:
     assert score["control_steps"] == len(trace) == round(5.0 / PERIOD_S), (score["duration_s"], len(trace))
     assert score["max_lag_s"] == pytest.approx(max(row["lag_s"] for row in trace))
     assert score["max_lag_s"] >= STOP_S - 2 * PERIOD_S
-    assert score["p99_lag_s"] > PERIOD_S  # about 12 of 100 instants late: the 99th percentile is among them
+    assert score["p99_lag_s"] > PERIOD_S  # about 15 of 125 instants late: the 99th percentile is among them
     # the controller computed only its newest estimate after the resume: the stopped instants were skipped
     assert score["skipped_control_steps"] >= len(forced) - 2
     assert any("late" in warning for warning in score["warnings"])

@@ -50,6 +50,7 @@ class CommandLatency:
         self._issued = 0  # instants that came due
         self._covered = 0  # instants [0, covered) have a command at least as new
         self._late_covered = 0
+        self._early: dict[int, float] = {}  # commands stamped for instants not yet due: stamp -> arrival
 
     def instant(self, step: int, due_s: float) -> None:
         """Control instant ``step`` came due at wall time ``due_s`` (call in step order)."""
@@ -57,14 +58,25 @@ class CommandLatency:
             raise ValueError(f"CommandLatency: more than the {len(self._steps)} control instants planned")
         if self._issued and step <= self._steps[self._issued - 1]:
             raise ValueError(f"CommandLatency: instant {step} after instant {self._steps[self._issued - 1]}")
-        self._steps[self._issued] = step
-        self._due[self._issued] = due_s
+        i = self._issued
+        self._steps[i] = step
+        self._due[i] = due_s
         self._issued += 1
+        early = [(stamp, arrival) for stamp, arrival in self._early.items() if stamp >= step]
+        if early:  # a command at least as new came before the instant was due (an estimate predicted ahead)
+            self._own[i] = step in self._early
+            self._lag[i] = min(arrival for _stamp, arrival in early) - due_s  # ≤ 0: on time
+            self._covered = i + 1
+        for stamp in [stamp for stamp in self._early if stamp <= step]:
+            del self._early[stamp]
 
     def command(self, stamp_step: int, arrival_s: float) -> None:
         """A command stamped ``stamp_step`` arrived at wall time ``arrival_s``: it covers every pending instant up
-        to its stamp (their lag ends now); a command for an instant not yet due is ignored (cannot happen in
-        a causal graph, kept harmless)."""
+        to its stamp (their lag ends now). One stamped for an instant not yet due (the estimator may publish
+        an estimate ahead when that step has no sample of its own) is kept until the instant comes due: it
+        covers it on time."""
+        if self._issued == 0 or stamp_step > self._steps[self._issued - 1]:
+            self._early.setdefault(stamp_step, arrival_s)
         index = int(np.searchsorted(self._steps[:self._issued], stamp_step, side="left"))
         if index < self._issued and self._steps[index] == stamp_step:
             self._own[index] = True

@@ -76,6 +76,21 @@ def test_a_command_for_an_instant_already_covered_changes_nothing() -> None:
     assert after.skipped_control_steps == 1  # instant 0 only: 10 got its own (late) command
 
 
+def test_a_command_for_an_instant_not_yet_due_covers_it_on_time() -> None:
+    # the estimator predicted ahead (no sample at instant 10): cmd(10) arrives at 7 ms, before 10 ms
+    latency = CommandLatency(3, PERIOD)
+    latency.instant(0, 0.0)
+    latency.command(0, 0.002)
+    latency.command(10, 0.007)
+    latency.instant(10, PERIOD)
+    latency.instant(20, 2 * PERIOD)
+    latency.command(20, 0.021)
+    summary = latency.summary()
+    _steps, _due, lag, own = latency.trace()
+    np.testing.assert_allclose(lag, [0.002, -0.003, 0.001])
+    assert own.all() and summary.skipped_control_steps == 0 and summary.late_steps == 0
+
+
 def test_out_of_order_or_too_many_instants_are_refused() -> None:
     latency = CommandLatency(2, PERIOD)
     latency.instant(10, 0.0)
