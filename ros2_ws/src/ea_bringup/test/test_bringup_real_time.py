@@ -34,7 +34,12 @@ PERIOD_STEPS = 20
 DT = 0.002
 PERIOD_S = PERIOD_STEPS * DT
 STOP_S = 0.6  # the controller is stopped this long: about STOP_S / PERIOD_S = 15 control instants
+# The flight may not stop at the 10 m divergence bound: under load, a frozen controller's burst of fresh commands
+# is applied by the sim a latency after its stamp while the estimator predicts with it from its stamp, and the
+# EKF can lose the gate (seen once in a loaded suite run: gyro 123 of 238 samples rejected, stopped at 4.7 s).
+# That is the real-time estimator's problem (noted for the paradigms issue), not what this accounting test checks.
 LIGHT = ("-p", f"dt:={DT}", "--control-period-steps", str(PERIOD_STEPS), "--reference", "hover",
+         "-p", "sim.divergence_bound_m:=1000",
          *(item for rate in ("imu:=50", "attitude:=50", "position:=10", "velocity:=50")
            for item in ("-p", "sensors." + rate.replace(":=", ".rate_hz:="))))
 
