@@ -159,7 +159,7 @@ class Estimator:
     @property
     def fuses_in_kernel(self) -> bool:
         """True when :meth:`fuse` is exactly one ``fuse_kernel`` call at every step (no paper_code fusion option
-        set), so that a caller batching steps (ea_estimator.ekf_batch) may call the kernel directly."""
+        set), so that a caller batching steps (ea_estimator.catch_up) may call the kernel directly."""
         return self._first_update_step == 0 and not self._code_yaw
 
     @property
