@@ -4,7 +4,7 @@ publisher must see matched is what the nodes actually subscribe.
 A probe node (in a thread of this process, on the graph's ROS_DOMAIN_ID, LOCALHOST discovery) counts
 the subscriptions of every graph topic while a real graph runs (``count_subscribers``: every
 subscription in the graph, rclpy's use_sim_time /clock subscriptions included) and keeps the largest
-count seen. Graphs: the full flight (0.3 s, ROS_DOMAIN_ID 185), one whose controller also subscribes
+count seen. Graphs: the full flight (1 s, ROS_DOMAIN_ID 185), one whose controller also subscribes
 its optional inputs (imu for a sensor-based ẋ, the ground truth to fly on the truth; 185 again) and
 a replay of the first (estimator, recorder, replay; ROS_DOMAIN_ID 186).
 """
@@ -86,7 +86,9 @@ class SubscriptionProbe:
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, dict[str, int]]]:
     out = tmp_path_factory.mktemp("topics") / "flight"
     with SubscriptionProbe(FLIGHT_DOMAIN, GRAPH_TOPICS) as probe:
-        result = fly(flight_config("paper_text", {"controller.mode": "ea"}), 0.3, "graph", out,
+        # 1 s, not less: the replay of it must live long enough for the probe's own discovery to see its
+        # subscriptions under load (a 0.3 s replay was missed once in a loaded CI run: odom 1 of 2)
+        result = fly(flight_config("paper_text", {"controller.mode": "ea"}), 1.0, "graph", out,
                      domain_id=FLIGHT_DOMAIN)
     assert result.recording is not None
     yield result.recording, dict(probe.largest)
