@@ -50,7 +50,7 @@ BAG_SCHEMA_VERSION = 2
 """Version of what a bag holds and how (2: relative topics, log_time on the sim clock, no per-step manifest)."""
 
 
-REAL_TIME_POLL_S = 0.01
+RECORDER_POLL_S = 0.01
 """Real time: the recorder's wake-up period (a backlog of at most ~10 ms of messages, far under the queue depth)."""
 
 
@@ -74,7 +74,6 @@ class RecorderNode(Node):
         self.pending: list[tuple[str, bytes, int, int]] = []  # received before the bag is open
         self.counts = dict.fromkeys((t.name for t in TOPICS), 0)
         self.done: Manifest | None = None
-        self.received = 0  # messages taken (real time: tells when the pending ones are drained)
         self.clock_ns = 0
         real_time = bool(self.declare_parameter("real_time", False, ParameterDescriptor(
             description=GRAPH_PARAMETERS["real_time"][1], read_only=True)).value)
@@ -123,7 +122,6 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: Topic, data: bytes) -> None:
         wall = time.time_ns()
-        self.received += 1
         if topic is CLOCK:
             self.clock_ns = max(self.clock_ns, _stamp_ns(data))
         log_time = self.clock_ns
@@ -183,7 +181,7 @@ class RecorderNode(Node):
         # real time: off the critical path, the recorder wakes 100 times a second and takes everything pending at
         # once, instead of once per message (thousands of wake-ups a second)
         while self.done is None:
-            self._take(executor, REAL_TIME_POLL_S if self.real_time else 0.05)
+            self._take(executor, RECORDER_POLL_S if self.real_time else 0.05)
         deadline = time.monotonic() + self.drain_timeout
         while self._others_publishing() and time.monotonic() < deadline:
             self._take(executor, 0.02)

@@ -171,22 +171,6 @@ def spin(executor: Any, timeout_sec: float) -> None:
         raise KeyboardInterrupt(f"signal {_STOP_REQUESTS[0]}")
 
 
-def drain(executor: Any, received: Callable[[], int], limit: int = 10_000) -> int:
-    """Take every message already pending; the number taken (``received()`` counts the node's messages).
-
-    rclpy's EventsExecutor runs one queued event per ``spin_once`` — all pending messages of *one*
-    subscription (measured: 500 pending messages in one call, 3.7 µs each) — and a spin that finds
-    nothing costs ~110 µs here. So: spin without waiting until a spin hands over no message.
-    """
-    start = received()
-    for _ in range(limit):
-        before = received()
-        spin(executor, 0.0)
-        if received() == before:
-            break
-    return received() - start
-
-
 REAL_TIME_POLL_S = 0.0001
 """Real time: how long a polling node whose inputs are all taken sleeps before it polls them again [s]."""
 
@@ -261,8 +245,7 @@ class FlightNode(Node):
         self.guard = MessageGuard(self.get_logger())
         self.pubs: dict[str, Publisher] = {}
         self.published: Counter[str] = Counter()
-        self.received = 0  # messages handed to a handler (real time: tells when the pending ones are drained)
-        self.batches = 0  # real time: advances over drained batches
+        self.batches = 0  # real time: advances, each over every input pending at the time
         self._advance_requested = False
         self._raw_inputs: RawInputs = []
         # Real time: a polling node keeps its inputs on a companion node the executor does not serve (no event
@@ -294,7 +277,6 @@ class FlightNode(Node):
         dt = self.dt
 
         def on_payload(payload: bytes) -> None:
-            self.received += 1
             if layout is None:
                 handler(0, payload)  # type: ignore[arg-type]
                 return
@@ -411,7 +393,7 @@ class FlightNode(Node):
             self._advance()
 
     def poke(self) -> None:
-        """An input was buffered: advance now (lockstep) or once the pending messages are drained (real time)."""
+        """An input was buffered: advance now (lockstep) or once every pending input is taken (real time)."""
         if self.real_time:
             self._advance_requested = True
         else:

@@ -38,7 +38,7 @@ from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
 from ea_model.settings import InitialConditions, RunSettings
 from ea_model.vocabulary import StateSource
-from ea_ros.node_support import FlightNode, drain, spin, spin_node
+from ea_ros.node_support import FlightNode, spin, spin_node
 from ea_ros.protocol import Manifest, Progress, encode_manifest, format_progress, restamp, stamp_of_step
 from ea_ros.topics import (
     APPLIED_WRENCH,
@@ -256,7 +256,7 @@ class SimNode(FlightNode):
                 time.sleep(min(wait, self.real_time_poll_s))
             self.poll()
             if k % FLUSH_STEPS == 0:
-                drain(executor, self.received_count)
+                spin(executor, 0.0)  # its inputs are polled: the executor holds only services
             newest = self._apply_newest_command(newest)
             reason = self._stop_reason_real_time(k)
             if reason:
@@ -273,10 +273,6 @@ class SimNode(FlightNode):
             spin(executor, 0.005)  # the last control instant may still answer
             newest = self._apply_newest_command(newest)
         return self.steps, ""
-
-    def received_count(self) -> int:
-        """Messages taken so far (for :func:`ea_ros.node_support.drain`)."""
-        return self.received
 
     def _apply_newest_command(self, newest: int) -> int:
         """Real time: hold the newest command received (zero-order hold); account every arrival's latency."""
