@@ -72,7 +72,7 @@ def load() -> list[float]:
 def core_figures(preset: str, mode: str, steps: int) -> dict:
     """Steps/s of the ROS-free loop and µs per step per component (the loop of ea_bringup.closed_loop, timed)."""
     from ea_bringup.closed_loop import build_components, run_closed_loop
-    from ea_bringup.flight_config import flight_config, with_duration
+    from ea_flight.flight_config import flight_config, with_duration
 
     config = with_duration(flight_config(preset, {"controller.mode": mode}), steps * 0.001)
     run_closed_loop(config, 0.05)  # compiled kernels loaded
@@ -130,7 +130,7 @@ def graph_figures(preset: str, mode: str, duration_s: float, repeats: int, domai
     """Wall time per step of lockstep graph flights and of their floor, alternately, plus bag size."""
     from ea_bag import read_bag_once
     from ea_bringup.flight import fly
-    from ea_bringup.flight_config import flight_config
+    from ea_flight.flight_config import flight_config
 
     config = flight_config(preset, {"controller.mode": mode})
     per_step: dict[str, list[float]] = {"graph": [], "floor": []}
@@ -163,7 +163,7 @@ def scoring_figures(preset: str, domain_id: int) -> dict:
     """Seconds to score a 20 s core record and a 20 s graph bag (flown here once each)."""
     from ea_analysis.scoring import score_recording
     from ea_bringup.flight import fly
-    from ea_bringup.flight_config import flight_config
+    from ea_flight.flight_config import flight_config
 
     config = flight_config(preset)
     out = Path(tempfile.mkdtemp(prefix="ea_bench_score_"))

@@ -26,7 +26,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--page", type=Path, default=ROOT / "docs" / "public_code.md")
     parser.add_argument("--csv", type=Path, default=ROOT / "results" / "public_code.csv")
     args = parser.parse_args(argv)
-    from ea_analysis.public_code import fly_noise_free, write_page
+    from ea_experiments.public_code import fly_noise_free, write_page
 
     rows = fly_noise_free()
     write_page(rows, " ".join(["./scripts/public_code.py", *argv]), args.page, args.csv, ROOT / "results")

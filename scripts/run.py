@@ -86,7 +86,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, object]:
     """The parameter overrides the flags ask for (``-p`` names are schema names, without a node prefix)."""
-    from ea_bringup.flight_config import parse_override
+    from ea_flight.flight_config import parse_override
 
     overrides: dict[str, object] = {}
     for text in args.overrides:
@@ -162,8 +162,8 @@ class ProgressLine:
 def main(argv: list[str]) -> int:
     from ea_bringup.feasibility import reference_demands
     from ea_bringup.flight import fly
-    from ea_bringup.flight_config import flight_config, with_duration
     from ea_bringup.graph import MAX_DOMAIN_ID, GraphError, OutputDirError, default_out_dir
+    from ea_flight.flight_config import flight_config, with_duration
     from ea_model.config import ConfigError
     from ea_ros.topics import Role
 

@@ -55,9 +55,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 
 def main(argv: list[str]) -> int:
-    """Run the study (ea_analysis.indi_study.run_study) with the parsed options."""
-    from ea_analysis.indi_study import StudyOptions, rebuild_pages, run_study
+    """Run the study (ea_experiments.indi_study.run_study) with the parsed options."""
     from ea_analysis.prose import BlockError
+    from ea_experiments.indi_study import StudyOptions, rebuild_pages, run_study
 
     args = parse_args(argv)
     options = StudyOptions(out=args.out, page=args.page or ROOT / "docs" / "indi.md", seeds=args.seeds,

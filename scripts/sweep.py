@@ -77,8 +77,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str]) -> int:
     from ea_analysis.prose import BlockError
-    from ea_analysis.sweep_report import SweepOptions, rebuild_pages, run_sweep, study_options
-    from ea_bringup.flight_config import preset_path
+    from ea_experiments.sweep_report import SweepOptions, rebuild_pages, run_sweep, study_options
+    from ea_flight.flight_config import preset_path
     from ea_model.config import ConfigError
 
     args = parse_args(argv)

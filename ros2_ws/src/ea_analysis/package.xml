@@ -13,7 +13,7 @@
   <exec_depend>ea_controller</exec_depend>
   <exec_depend>ea_estimator</exec_depend>
   <exec_depend>ea_reference</exec_depend>
-  <exec_depend>ea_bringup</exec_depend>
+  <exec_depend>ea_flight</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -12,6 +12,7 @@
   <exec_depend>ea_ros</exec_depend>
   <exec_depend>ea_controller</exec_depend>
   <exec_depend>ea_sim</exec_depend>
+  <exec_depend>ea_flight</exec_depend>
   <exec_depend>ea_estimator</exec_depend>
   <exec_depend>ea_reference</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

@@ -1,7 +1,7 @@
 """ament_python package ea_bringup (also installable with plain pip); its nodes are console scripts in
-lib/ea_bringup (``ros2 run ea_bringup recorder_node``) and the presets of the repository's ``config/`` (the one
-copy, three directories up) install to ``share/ea_bringup/config``, where
-``ea_bringup.flight_config.preset_directories`` finds them through the ament index.
+lib/ea_bringup (``ros2 run ea_bringup recorder_node``) and the presets (``config/*.yaml`` beside this file, the
+one copy; the repository's top-level ``config`` links here) install to ``share/ea_bringup/config``, where
+``ea_flight.flight_config.preset_directories`` finds them through the ament index.
 """
 
 from glob import glob
@@ -11,10 +11,9 @@ from setuptools import find_packages, setup
 PACKAGE = "ea_bringup"
 
 #: The presets, relative to this file's directory (setuptools runs setup.py from there: colcon and pip alike).
-PRESETS = sorted(glob("../../../config/*.yaml"))
+PRESETS = sorted(glob("config/*.yaml"))
 if not PRESETS:
-    raise SystemExit(f"{PACKAGE}/setup.py: no presets in ../../../config/*.yaml (the repository's config/); "
-                     "build from a checkout of the repository")
+    raise SystemExit(f"{PACKAGE}/setup.py: no presets in config/*.yaml beside this file (the package ships them)")
 
 setup(
     name=PACKAGE,

@@ -9,6 +9,7 @@
 
   <exec_depend>ea_model</exec_depend>
   <exec_depend>ea_ros</exec_depend>
+  <exec_depend>ea_bag</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python-control-pip</exec_depend>

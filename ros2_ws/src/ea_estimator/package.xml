@@ -9,7 +9,6 @@
 
   <exec_depend>ea_model</exec_depend>
   <exec_depend>ea_ros</exec_depend>
-  <exec_depend>ea_controller</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -14,10 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ea_bringup.record import FlightRecord
+from ea_flight.record import FlightRecord
 from ea_model.rotations import quat_to_rotmat_many
-from ea_model.state import QUAT, difference_many
-from ea_model.vectors import ODOM_POSE_COVARIANCE, ODOM_TWIST_COVARIANCE
+from ea_model.state import ODOM_POSE_COVARIANCE, ODOM_TWIST_COVARIANCE, QUAT, difference_many
 from scipy.special import chdtri
 
 BLOCK_DOF = 6

@@ -44,7 +44,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 from ea_controller.awareness import correlation_matrix
-from ea_controller.config import ControllerConfig
+from ea_controller.config import ControllerConfig, Mode, VirtualInputLaw
 from ea_controller.indi import Controller, constant_input_pinv
 from ea_controller.virtual_input import lqr_gain, virtual_input_flatness, virtual_input_lqr
 from ea_estimator.ekf import group_variances
@@ -68,10 +68,9 @@ from ea_model.rotations import (
 )
 from ea_model.sensor_suite import SensorsConfig
 from ea_model.state import ACCEL_ROWS, ERROR_DIM, INPUT_DIM, POS, QUAT, RATE, VEL, make_state
-from ea_model.vocabulary import Mode, VirtualInputLaw
 
 if TYPE_CHECKING:
-    from ea_bringup.flight_config import FlightConfig
+    from ea_flight.flight_config import FlightConfig
 
 __all__ = [
     "CHANNELS",

@@ -87,7 +87,7 @@ def rel(a: float, b: float) -> str:
 def run_study(presets: Sequence[str], laws: Sequence[str], velocities: Sequence[float],
               turn_rate: float) -> dict[Key, fr.PointResult]:
     """:func:`ea_analysis.frequency.analyze_point` for every (preset, law, speed), in that order."""
-    from ea_bringup.flight_config import flight_config
+    from ea_flight.flight_config import flight_config
 
     results = {}
     for preset in presets:

@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from ea_bringup.record import FlightRecord
+from ea_flight.record import FlightRecord
 from ea_model.dynamics import specific_force_into
 from ea_model.jit import kernel
 from ea_model.params import P_GRAVITY, VehicleParams

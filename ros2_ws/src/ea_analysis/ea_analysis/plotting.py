@@ -1,6 +1,6 @@
 """Figures of recorded flights (matplotlib, headless): trajectory, error norms, inputs, EA diagnostics.
 
-Works on FlightRecords (``ea_bringup.record``), whichever backend flew them: a core run's
+Works on FlightRecords (``ea_flight.record``), whichever backend flew them: a core run's
 record file and a graph run's bag both load with ``ea_analysis.recording.load_recording``. Colours
 follow the paper: baseline brown, EA green; a flight takes the colour of the mode of its first
 control step. Mode switches (dotted lines) and fault windows of ``sim.faults`` (red bands) are shaded.
@@ -17,13 +17,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from ea_bringup.record import FlightRecord
+from ea_controller.diagnostics import D_DELTA_NORM, D_DET_CORRELATION
+from ea_flight.record import FlightRecord
 from ea_model.faults import fault_windows
 from ea_model.mixer import wrench_to_rotor_thrusts
 from ea_model.params import VehicleParams
 from ea_model.reference_state import setpoint_quaternions, setpoint_state12
 from ea_model.state import difference_many
-from ea_model.vectors import D_DELTA_NORM, D_DET_CORRELATION
 
 from ea_analysis.metrics import one_minus_det
 from ea_analysis.recording import find_recording, load_recording
@@ -52,7 +52,7 @@ def labelled_flight(record: FlightRecord, name: str, source: str = "record") -> 
 
     Raises ea_model.config.ConfigError (naming ``source``) when the record carries no usable parameters.
     """
-    from ea_bringup.flight_config import config_from_params_text
+    from ea_flight.flight_config import config_from_params_text
 
     config = config_from_params_text(record.params_text, source)
     return LabelledFlight(f"{name} ({config.controller.mode})", record, config.vehicle,

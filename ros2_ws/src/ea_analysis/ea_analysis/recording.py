@@ -44,20 +44,13 @@ from ea_bag import BagContents, BagError, bag_is_complete, read_bag_once
 from ea_bag.arrays import topic_arrays
 from ea_bag.codec import DIAGNOSTICS_TYPE
 from ea_bag.constants import RUN_CONFIG_METADATA_NAME
-from ea_bringup.flight_config import FlightConfig, config_from_params_text
-from ea_bringup.record import RECORD_SCHEMA_VERSION, FlightRecord, RecordingError, find_recording
+from ea_controller.diagnostics import D_EA, DIAGNOSTIC_KEYS, DIAGNOSTICS_SIZE, FLAG_KEYS, diagnostics_vector
+from ea_flight.flight_config import FlightConfig, config_from_params_text
+from ea_flight.record import RECORD_SCHEMA_VERSION, Backend, FlightRecord, RecordingError, find_recording
 from ea_model.config import ConfigError
-from ea_model.vectors import D_EA, DIAGNOSTICS_SIZE, states_from_odometry, wrench_from_vector
-from ea_model.vocabulary import Backend
-from ea_ros.protocol import (
-    DIAGNOSTIC_KEYS,
-    FLAG_KEYS,
-    Manifest,
-    decode_manifest,
-    diagnostics_vector,
-    layouts,
-    step_ns,
-)
+from ea_model.mixer import wrench_from_vector
+from ea_model.state import states_from_odometry
+from ea_ros.protocol import Manifest, decode_manifest, layouts, step_ns
 from ea_ros.topics import (
     APPLIED_WRENCH,
     CMD,
@@ -123,7 +116,7 @@ def load_recording(path: Path | str, *, tolerate_truncation: bool = False) -> Fl
 
 
 def read_record_file(path: Path | str) -> tuple[FlightRecord, RecordingInfo]:
-    """(FlightRecord, RecordingInfo) of a core run's record file (``ea_bringup.record``)."""
+    """(FlightRecord, RecordingInfo) of a core run's record file (``ea_flight.record``)."""
     path = Path(path)
     try:
         record = FlightRecord.load(path)

@@ -14,7 +14,7 @@ Inputs (what the sweep hands over):
   ``nees_pose_nees_mean``, ``nees_twist_nees_mean``;
 * ``nees``: ``preset``, ``reference``, ``value``, ``mode``, ``runs``, ``stopped``, ``pose_nees``,
   ``twist_nees``, ``pose_in_band``, ``twist_in_band``;
-* awareness flights: {(preset, v_y, mode): FlightRecord} (``ea_bringup.record``, e.g. from
+* awareness flights: {(preset, v_y, mode): FlightRecord} (``ea_flight.record``, e.g. from
   ``ea_analysis.recording.load_recording``) and outcome rows with ``preset``, ``value``, ``mode``,
   ``duration_s``, ``runs``, ``stopped`` (how many of them stopped early), ``stop_reason`` (the first
   one's), the two :func:`maneuver_demand` keys and ``det_drop`` (:func:`det_drop` of the flight's
@@ -41,10 +41,11 @@ import matplotlib.pyplot as plt
 import matplotlib.ticker
 import numpy as np
 from ea_bag.provenance import stamp
-from ea_bringup.record import FlightRecord
+from ea_controller.diagnostics import D_DET_CORRELATION
+from ea_flight.record import FlightRecord
+from ea_model.reference_state import SETPOINT_VELOCITY
 from ea_model.rotations import euler_zyx_from_quat_many, quat_to_rotmat_many
 from ea_model.state import QUAT, VEL
-from ea_model.vectors import D_DET_CORRELATION, SETPOINT_VELOCITY
 
 from ea_analysis.consistency import ConsistencySummary
 from ea_analysis.metrics import one_minus_det
@@ -52,7 +53,7 @@ from ea_analysis.plotting import MODE_COLOURS
 from ea_analysis.statistics import STOPPED_NOTE, minimum_detectable_effect, stopped_text
 
 if TYPE_CHECKING:
-    from ea_bringup.flight_config import FlightConfig
+    from ea_flight.flight_config import FlightConfig
 
 PAPER_TABLE = "table_tracking_rmse.csv"
 """The paper's Table t:err_1, shipped as package data of ea_model (``ea_model/data``)."""

@@ -4,7 +4,7 @@
 recording once (``ea_analysis.recording.read_recording``: for a bag, one pass over its messages) and
 scores it with ``score_record``, which needs only the FlightRecord: the flight's configuration comes
 from the resolved params file the record carries (``params_text``; in a bag, MCAP metadata
-``ea_run_config``), the preset and overrides from ``ea_bringup.flight_config.closest_preset``.
+``ea_run_config``), the preset and overrides from ``ea_flight.flight_config.closest_preset``.
 
 What is scored (formulas in :mod:`ea_analysis.metrics`, :mod:`ea_analysis.consistency`):
 est = ground truth vs /odom (x̃), trk = ground truth vs /reference (true ε), perceived = /odom vs
@@ -32,11 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ea_bringup.flight_config import FlightConfig, closest_preset
-from ea_bringup.record import RECORD_SCHEMA_VERSION, FlightRecord
-from ea_model.config import ConfigError
-from ea_model.faults import fault_windows
-from ea_model.vectors import (
+from ea_controller.diagnostics import (
     D_DET_CORRELATION,
     D_EA_CHANGE,
     D_RHO_VV_MAX,
@@ -47,7 +43,10 @@ from ea_model.vectors import (
     D_RHO_WW_MEAN,
     D_THRUST_CAPPED,
 )
-from ea_model.vocabulary import Backend
+from ea_flight.flight_config import FlightConfig, closest_preset
+from ea_flight.record import RECORD_SCHEMA_VERSION, Backend, FlightRecord
+from ea_model.config import ConfigError
+from ea_model.faults import fault_windows
 
 from ea_analysis.consistency import record_block_nees, summarize_consistency
 from ea_analysis.metrics import FlightErrors, flight_duration, flight_errors, max_load_factor, rmse_scores

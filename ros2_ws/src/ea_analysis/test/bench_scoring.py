@@ -50,7 +50,7 @@ def timings(call: Callable[[], Any], repeat: int) -> dict[str, float]:
 def fly_once(out: Path, duration_s: float, domain_id: int) -> tuple[Path, Path, dict[str, float]]:
     """(core run dir, graph run dir, wall seconds of each flight), flying only what ``out`` lacks."""
     from ea_bringup.flight import fly
-    from ea_bringup.flight_config import flight_config
+    from ea_flight.flight_config import flight_config
 
     config = flight_config("paper_text", {"controller.mode": "ea"})
     core, graph = out / "core", out / "graph"

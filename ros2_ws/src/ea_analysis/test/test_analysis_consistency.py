@@ -7,10 +7,16 @@ import math
 import numpy as np
 import pytest
 from ea_analysis.consistency import ConsistencySummary, block_nees, record_block_nees, summarize_consistency
-from ea_bringup.record import FlightRecord
+from ea_flight.record import FlightRecord
 from ea_model.rotations import quat_from_euler_zyx, quat_to_rotmat
-from ea_model.state import difference, hover_state, retract
-from ea_model.vectors import ODOM_POSE_COVARIANCE, ODOM_TWIST_COVARIANCE, state_to_odometry_into
+from ea_model.state import (
+    ODOM_POSE_COVARIANCE,
+    ODOM_TWIST_COVARIANCE,
+    difference,
+    hover_state,
+    retract,
+    state_to_odometry_into,
+)
 
 POSE_INDEX = np.r_[0:3, 6:9]
 TWIST_INDEX = np.r_[3:6, 9:12]

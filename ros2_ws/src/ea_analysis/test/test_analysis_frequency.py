@@ -22,8 +22,8 @@ import scipy.linalg
 from ea_analysis import frequency as fr
 from ea_analysis.frequency_page import write_frequency_page
 from ea_bag import provenance
-from ea_bringup.flight_config import FlightConfig, flight_config
 from ea_controller.config import ControllerConfig
+from ea_flight.flight_config import FlightConfig, flight_config
 from ea_model.dynamics import aero_force, aero_moment
 from ea_model.rotations import quat_to_rotmat
 

@@ -18,10 +18,11 @@ from ea_analysis.metrics import (
     vertical_rmse,
     yaw_rmse_deg,
 )
-from ea_bringup.flight_config import flight_config
-from ea_bringup.record import FlightRecord
+from ea_controller.diagnostics import D_SATURATED
+from ea_flight.flight_config import flight_config
+from ea_flight.record import FlightRecord
 from ea_model.rotations import quat_from_euler_zyx
-from ea_model.vectors import D_SATURATED, state_to_odometry_into
+from ea_model.state import state_to_odometry_into
 
 
 def synthetic_record(true_positions: np.ndarray, hat_positions: np.ndarray, ref_positions: np.ndarray,

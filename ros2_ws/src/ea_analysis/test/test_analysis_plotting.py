@@ -28,8 +28,8 @@ from ea_analysis.plotting import (
     reference_states,
 )
 from ea_bringup.closed_loop import run_closed_loop
-from ea_bringup.flight_config import flight_config
-from ea_bringup.record import RECORD_FILE, FlightRecord
+from ea_flight.flight_config import flight_config
+from ea_flight.record import RECORD_FILE, FlightRecord
 from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parents[4]
@@ -98,8 +98,10 @@ def test_plots_of_two_flights_have_expected_size_and_content(flights: list[tuple
 def _write_bag(record: FlightRecord, bag_dir: Path) -> None:
     """A graph-shaped bag of ``record`` (the topics load_recording reads), written with ea_bag."""
     from ea_bag import BagWriter
-    from ea_model.vectors import ODOM_SIZE, state_to_odometry_into, wrench_vector
-    from ea_ros.protocol import Manifest, encode_controller_diagnostics, encode_manifest, layouts, stamp_of_step
+    from ea_controller.diagnostics import encode_controller_diagnostics
+    from ea_model.mixer import wrench_vector
+    from ea_model.state import ODOM_SIZE, state_to_odometry_into
+    from ea_ros.protocol import Manifest, encode_manifest, layouts, stamp_of_step
     from ea_ros.topics import APPLIED_WRENCH, CMD, CONTROLLER_DIAGNOSTICS, GROUND_TRUTH, ODOM, REFERENCE, SIM_STEP
 
     wire = layouts()

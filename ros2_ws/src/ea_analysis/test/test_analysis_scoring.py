@@ -35,9 +35,7 @@ from ea_analysis.scoring import (
 )
 from ea_bag.codec import encode_diagnostics
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config, params_file_text
-from ea_bringup.record import FlightRecord
-from ea_model.vectors import (
+from ea_controller.diagnostics import (
     D_DET_CORRELATION,
     D_EA,
     D_EA_CHANGE,
@@ -50,9 +48,11 @@ from ea_model.vectors import (
     D_SATURATED,
     D_THRUST_CAPPED,
     DIAGNOSTICS_SIZE,
-    state_to_odometry_into,
+    encode_controller_diagnostics,
 )
-from ea_ros.protocol import encode_controller_diagnostics
+from ea_flight.flight_config import flight_config, params_file_text
+from ea_flight.record import FlightRecord
+from ea_model.state import state_to_odometry_into
 
 ROOT = Path(__file__).resolve().parents[4]
 SCRIPTS = ROOT / "scripts"

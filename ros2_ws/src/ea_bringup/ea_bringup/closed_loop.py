@@ -20,14 +20,14 @@ import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from ea_controller.config import Mode
 from ea_controller.indi import Controller
 from ea_estimator.ekf import Estimator
-from ea_model.vocabulary import Mode, StateSource
+from ea_flight.flight_config import FlightConfig, params_file_text
+from ea_flight.record import FlightRecord
+from ea_model.timing import StateSource
 from ea_reference.reference import SetpointTable, make_reference
 from ea_sim.simulator import Simulator
-
-from ea_bringup.flight_config import FlightConfig, params_file_text
-from ea_bringup.record import FlightRecord
 
 ProgressCallback = Callable[[int, int], None]
 

@@ -31,12 +31,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from ea_flight.flight_config import FlightConfig
 from ea_model.mixer import saturate_wrench
-from ea_model.params import VehicleParams
-from ea_model.vocabulary import Saturation
+from ea_model.params import Saturation, VehicleParams
 from ea_reference.reference import make_reference
-
-from ea_bringup.flight_config import FlightConfig
 
 REFUSE_FACTOR = 2.0
 _TORQUE_PROBE_FACTOR = 1e3

@@ -1,7 +1,7 @@
 """``fly()``: the one entry point of a flight, whatever runs it (run.py, the sweep's workers, bench.py).
 
 ``backend=core`` flies the ROS-free loop in this process (ea_bringup.closed_loop) and, with an output
-directory, saves its record (``record.npz``, ea_bringup.record); ``backend=graph`` flies the node
+directory, saves its record (``record.npz``, ea_flight.record); ``backend=graph`` flies the node
 graph (ea_bringup.graph) and records a bag. Both give a :class:`FlightResult` whose recording every
 analysis tool reads (``ea_analysis.recording.load_recording``); in lockstep the two are the same
 flight (tested: max difference 0.0).
@@ -15,13 +15,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from ea_model.vocabulary import Backend, Mode
+from ea_controller.config import Mode
+from ea_flight.flight_config import FlightConfig, params_file_text, with_duration
+from ea_flight.record import RECORD_FILE, Backend, FlightRecord
 from ea_ros.protocol import Progress
 from ea_ros.topics import Role
 
-from ea_bringup.flight_config import FlightConfig, params_file_text, with_duration
 from ea_bringup.graph import ALL_ROLES, ProgressCallback, check_output_dir, run_graph
-from ea_bringup.record import RECORD_FILE, FlightRecord
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Run the flight graph as supervised subprocesses (ROS-free process management).
 
-:func:`run_graph` takes a resolved :class:`~ea_bringup.flight_config.FlightConfig`, writes it as one
+:func:`run_graph` takes a resolved :class:`~ea_flight.flight_config.FlightConfig`, writes it as one
 standard params file (``/**: ros__parameters:``) that every node reads, starts each node as
 ``python -m <module> --ros-args --params-file FILE -p ...`` with the same ROS_DOMAIN_ID and LOCALHOST
 discovery (and, with a namespace, ``-r __ns:=/NS -r /clock:=/NS/clock``: each graph keeps its own
@@ -26,11 +26,11 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ea_model.vocabulary import StateSource, XdotSource
+from ea_controller.config import XdotSource
+from ea_flight.flight_config import FlightConfig, params_file_text
+from ea_model.timing import StateSource
 from ea_ros.protocol import Progress, parse_progress
 from ea_ros.topics import SIM_TIME_ROLES, Role, controller_inputs, expected_subscribers
-
-from ea_bringup.flight_config import FlightConfig, params_file_text
 
 NODE_MODULES = {
     Role.RECORDER: "ea_bringup.recorder_node",

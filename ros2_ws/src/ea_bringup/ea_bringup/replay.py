@@ -22,21 +22,20 @@ from typing import Any
 import numpy as np
 from ea_bag import BagError, read_bag_once
 from ea_bag.constants import RUN_CONFIG_METADATA_NAME
+from ea_flight.flight_config import FlightConfig, check_override, parameter_specs, parse_override
 from ea_model.config import ConfigError
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_schedule import SensorSchedule, sensor_schedule
-from ea_model.sensor_suite import SensorsConfig
-from ea_model.vectors import (
+from ea_model.sensor_suite import (
     IMU_ANGULAR_VELOCITY_COVARIANCE,
     IMU_LINEAR_ACCELERATION_COVARIANCE,
     IMU_ORIENTATION_COVARIANCE,
     NOT_PROVIDED,
+    Sensor,
+    SensorsConfig,
 )
-from ea_model.vocabulary import Sensor
 from ea_ros.protocol import Manifest, decode_manifest, layouts, step_of_stamp
 from ea_ros.topics import CLOCK, CMD, IMU, ODOM, POSITION, SIM_STEP, VELOCITY, Role, resolve
-
-from ea_bringup.flight_config import FlightConfig, check_override, parameter_specs, parse_override
 
 #: What a replay may republish (relative names, in their within-step publication order).
 REPLAYABLE: tuple[str, ...] = (IMU.name, POSITION.name, VELOCITY.name, CMD.name)
@@ -137,7 +136,7 @@ def _run_metadata(bag_dir: Path | str) -> dict[str, str]:
 
 def recorded_config(bag_dir: Path | str) -> tuple[FlightConfig, str]:
     """(FlightConfig, namespace) of a graph run's bag, from its stored params file text."""
-    from ea_bringup.flight_config import config_from_params_text
+    from ea_flight.flight_config import config_from_params_text
 
     run_config = _run_metadata(bag_dir)
     text = run_config.get("params_file_text", "")
@@ -326,8 +325,9 @@ def run_replay(source: Path | str, out: Path, domain_id: int, topics: Sequence[s
     Everything that can be checked without processes (topics, overrides, the publication plan) is
     checked first: ReplayError before any node starts.
     """
+    from ea_flight.record import find_recording
+
     from ea_bringup.graph import run_graph
-    from ea_bringup.record import find_recording
 
     if not 1 <= lookahead <= MAX_LOOKAHEAD:
         raise ReplayError(f"lookahead {lookahead}: allowed 1..{MAX_LOOKAHEAD} (the estimator accepts samples at "

@@ -20,11 +20,11 @@ def warm_kernels() -> float:
     """Compile (or load) every hot kernel; returns the seconds it took."""
     start = time.monotonic()
     import numpy as np
+    from ea_flight.flight_config import flight_config
     from ea_ros.protocol import layouts
     from ea_ros.validation import validate
 
     from ea_bringup.closed_loop import run_closed_loop
-    from ea_bringup.flight_config import flight_config
 
     for preset, mode in (("paper_text", "ea"), ("paper_code", "baseline")):
         run_closed_loop(flight_config(preset, {"controller.mode": mode}), 0.02)
@@ -44,8 +44,7 @@ def _warm_real_time_batch() -> None:
     import numpy as np
     from ea_estimator.catch_up import StepBatch
     from ea_estimator.ekf import Estimator
-
-    from ea_bringup.flight_config import flight_config
+    from ea_flight.flight_config import flight_config
 
     config = flight_config("paper_text", {})
     estimator = Estimator(config.settings.dt, config.vehicle, config.estimator, config.initial)

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ea_bringup.closed_loop import run_closed_loop
-from ea_bringup.flight_config import flight_config
-from ea_bringup.record import FlightRecord
+from ea_flight.flight_config import flight_config
+from ea_flight.record import FlightRecord
 from ea_model.config import ConfigError
 
 RUNS_CSV = Path(__file__).resolve().parents[4] / "results" / "runs.csv"

@@ -114,7 +114,7 @@ import time
 from pathlib import Path
 
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config, known_presets, preset_directories, preset_path
+from ea_flight.flight_config import flight_config, known_presets, preset_directories, preset_path
 from ea_bringup.graph import default_out_dir
 
 report = {"executable": sys.executable, "sys_path": sys.path,

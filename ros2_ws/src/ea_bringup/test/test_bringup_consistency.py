@@ -44,9 +44,9 @@ import pytest
 from ea_analysis.consistency import record_block_nees
 from ea_analysis.recording import load_recording
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config
-from ea_bringup.record import FlightRecord
-from ea_model.vectors import (
+from ea_flight.flight_config import flight_config
+from ea_flight.record import FlightRecord
+from ea_model.state import (
     ODOM_ANGULAR,
     ODOM_LINEAR,
     ODOM_ORIENTATION_XYZW,

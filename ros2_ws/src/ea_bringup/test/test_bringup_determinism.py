@@ -11,7 +11,7 @@ from collections import defaultdict
 
 from ea_bag import read_bag_once
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config
+from ea_flight.flight_config import flight_config
 
 WALL_CLOCK_TOPICS = ("/rosout", "/parameter_events")
 PRESET = "paper_code"

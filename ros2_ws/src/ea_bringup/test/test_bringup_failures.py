@@ -25,8 +25,8 @@ import yaml
 from ea_analysis.scoring import score_recording
 from ea_bag import bag_is_complete, read_bag, topic_message_counts
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config
 from ea_bringup.graph import read_progress, run_graph
+from ea_flight.flight_config import flight_config
 from ea_reference.reference_node import LOOKAHEAD
 from processes import alive  # this folder
 

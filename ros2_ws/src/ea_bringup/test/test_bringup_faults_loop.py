@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ea_bringup.closed_loop import run_closed_loop
-from ea_bringup.flight_config import flight_config
 from ea_estimator.ekf import chi_square_gate
+from ea_flight.flight_config import flight_config
 from ea_model.config import ConfigError
 
 DURATION = 3.0

@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from ea_analysis.sweep import plan
-from ea_analysis.sweep_report import SweepOptions
 from ea_bringup.feasibility import angular_acceleration_limits, reference_demands
-from ea_bringup.flight_config import flight_config, known_presets
+from ea_experiments.sweep import plan
+from ea_experiments.sweep_report import SweepOptions
+from ea_flight.flight_config import flight_config, known_presets
 
 ROOT = Path(__file__).resolve().parents[4]
 CONFIG_DIR = ROOT / "config"

@@ -17,8 +17,8 @@ from ea_analysis.recording import load_recording
 from ea_bag import read_bag_once, topic_message_counts
 from ea_bringup.closed_loop import run_closed_loop
 from ea_bringup.flight import fly, with_duration
-from ea_bringup.flight_config import config_from_params_text, flight_config
 from ea_bringup.graph import GraphError, run_graph
+from ea_flight.flight_config import config_from_params_text, flight_config
 from ea_ros.protocol import decode_manifest
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
@@ -144,7 +144,7 @@ def test_killed_child_is_named(tmp_path):
 
 def test_params_file_round_trip(tmp_path):
     """The params file the nodes read resolves to the same configuration."""
-    from ea_bringup.flight_config import params_file_text
+    from ea_flight.flight_config import params_file_text
     from ea_model.config import load_params_file
 
     config = flight_config("paper_text", {"controller.mode": "ea", "reference.amplitude": [4, 2, 1]})

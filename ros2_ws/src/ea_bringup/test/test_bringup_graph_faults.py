@@ -10,7 +10,7 @@ from ea_analysis.scoring import score_recording
 from ea_bag import read_bag, topic_message_counts
 from ea_bringup.closed_loop import run_closed_loop
 from ea_bringup.flight import fly, with_duration
-from ea_bringup.flight_config import flight_config
+from ea_flight.flight_config import flight_config
 from ea_model.faults import fault_windows
 
 DURATION = 0.6

@@ -24,18 +24,17 @@ import pytest
 import scipy.signal
 from ea_bringup import closed_loop
 from ea_bringup.closed_loop import FlightComponents, run_closed_loop
-from ea_bringup.flight_config import FlightConfig, flight_config
-from ea_bringup.record import FlightRecord
+from ea_controller.config import XdotSource
 from ea_controller.indi import Controller, butterworth_group_delay_s, indi_command
+from ea_flight.flight_config import FlightConfig, flight_config
+from ea_flight.record import FlightRecord
 from ea_model.config import ConfigError
 from ea_model.dynamics import acceleration_rows, specific_force
 from ea_model.mixer import rotor_thrusts_to_wrench, saturate_wrench
 from ea_model.params import VehicleParams
 from ea_model.rotations import quat_exp, quat_to_rotmat
 from ea_model.sensor_schedule import sensor_schedule
-from ea_model.state import make_state
-from ea_model.vectors import ODOM_SIZE, state_to_odometry_into
-from ea_model.vocabulary import XdotSource
+from ea_model.state import ODOM_SIZE, make_state, state_to_odometry_into
 from ea_reference.reference import SetpointTable, make_reference
 from ea_sim.sensors import SensorSuite
 from ea_sim.simulator import Simulator

@@ -35,7 +35,7 @@ import pytest
 from ea_analysis.recording import load_recording
 from ea_analysis.scoring import score_recording
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config
+from ea_flight.flight_config import flight_config
 from ea_ros.topics import TOPICS
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore

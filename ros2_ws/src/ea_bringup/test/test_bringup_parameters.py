@@ -30,10 +30,10 @@ import pytest
 import rclpy
 import yaml
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config, with_duration
 from ea_bringup.foxglove_launch import start_bridge
 from ea_bringup.graph import GraphError, run_graph
 from ea_bringup.replay import recorded_config, replay_config
+from ea_flight.flight_config import flight_config, with_duration
 from ea_ros.topics import Role
 from rcl_interfaces.msg import ParameterType
 from rclpy.executors import SingleThreadedExecutor

@@ -24,8 +24,8 @@ import pytest
 from ea_analysis.recording import read_recording
 from ea_analysis.scoring import score_recording
 from ea_bag import topic_message_counts
-from ea_bringup.flight_config import flight_config, with_duration
 from ea_bringup.graph import GraphError, read_progress, run_graph, stop_processes
+from ea_flight.flight_config import flight_config, with_duration
 from ea_ros.topics import Role
 from processes import alive  # this folder
 

@@ -20,8 +20,8 @@ import yaml
 from ea_bag import read_bag, read_bag_once, topic_message_counts
 from ea_bringup.closed_loop import run_closed_loop
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import FlightConfig, flight_config
 from ea_bringup.replay import ReplayError, replay_config, replay_topics
+from ea_flight.flight_config import FlightConfig, flight_config
 from ea_model.config import ConfigError
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message

@@ -48,9 +48,9 @@ import pytest
 from ea_analysis.recording import load_recording
 from ea_bringup.closed_loop import run_closed_loop
 from ea_bringup.flight import fly, with_duration
-from ea_bringup.flight_config import flight_config
-from ea_bringup.record import FlightRecord
-from ea_model.vocabulary import Mode
+from ea_controller.config import Mode
+from ea_flight.flight_config import flight_config
+from ea_flight.record import FlightRecord
 from ea_reference.reference import SetpointTable, make_reference
 from scipy.spatial.transform import Rotation
 

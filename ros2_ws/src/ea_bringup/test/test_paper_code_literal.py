@@ -67,30 +67,22 @@ import numpy as np
 import paper_code_port as pc  # the port beside this file (pytest puts the test directory on sys.path)
 import pytest
 from ea_bringup.closed_loop import run_closed_loop
-from ea_bringup.flight_config import FlightConfig, flight_config
-from ea_bringup.record import FlightRecord
+from ea_controller.config import Mode
 from ea_controller.virtual_input import lqr_gain
+from ea_estimator.config import AttitudeResidual, CovariancePropagation
+from ea_flight.flight_config import FlightConfig, flight_config
+from ea_flight.record import FlightRecord
+from ea_model.params import ActuatorLag, DampingLaw, Saturation
+from ea_model.plant_config import InitialCommand
 from ea_model.randomness import stream
-from ea_model.vectors import (
-    ODOM_ORIENTATION_XYZW,
-    ODOM_POSITION,
+from ea_model.reference_state import (
     SETPOINT_BODY_RATES,
     SETPOINT_ORIENTATION_XYZW,
     SETPOINT_POSITION,
     SETPOINT_VELOCITY,
 )
-from ea_model.vocabulary import (
-    ActuatorLag,
-    AttitudeResidual,
-    CovariancePropagation,
-    DampingLaw,
-    InitialCommand,
-    Mode,
-    ReferenceConstruction,
-    ReferenceKind,
-    Saturation,
-    YawMode,
-)
+from ea_model.state import ODOM_ORIENTATION_XYZW, ODOM_POSITION
+from ea_reference.config import ReferenceConstruction, ReferenceKind, YawMode
 from scipy.spatial.transform import Rotation
 
 PRESET = "paper_code_literal"

@@ -8,12 +8,37 @@ fixed for a run.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 from functools import cached_property
 
 import numpy as np
 from ea_model.config import Sections, section, spec
 from ea_model.params import VehicleParams
-from ea_model.vocabulary import Mode, StateSource, VirtualInputLaw, XdotSource
+from ea_model.timing import ControlLoop
+
+
+class Mode(StrEnum):
+    """Controller mode: nominal INDI or estimation-aware INDI (eq:u_EA)."""
+
+    BASELINE = "baseline"
+    EA = "ea"
+
+
+class VirtualInputLaw(StrEnum):
+    """Law for the virtual input ν: the public code's LQR or the text's flatness cascade."""
+
+    LQR = "lqr"
+    FLATNESS = "flatness"
+
+
+class XdotSource(StrEnum):
+    """Where INDI's state derivative ẋ̂ = (v̇^B, ω̇^B) comes from: the model at u_{k-1}, the derivative of the
+    estimate, or the IMU (accelerometer and differentiated gyro, low-pass filtered with the actuator state)."""
+
+    MODEL = "model"
+    OBSERVER = "observer"
+    SENSOR = "sensor"
+
 
 MODE_PARAMETER = "controller.mode"
 
@@ -117,7 +142,7 @@ class ControllerModelConfig:
 
 
 @dataclass(frozen=True)
-class ControllerConfig:
+class ControllerConfig(ControlLoop):
     """Which controller runs: nominal INDI or EA-INDI (eq:u_EA), and which virtual input."""
 
     mode: Mode = spec(
@@ -126,10 +151,6 @@ class ControllerConfig:
     )
     virtual_input: VirtualInputLaw = spec(
         VirtualInputLaw.FLATNESS, "virtual-input law: lqr (public code) or flatness (paper text)"
-    )
-    period_steps: int = spec(
-        1, "control period in physics steps: the command is computed every period_steps steps and held in "
-           "between (physics stays at dt); a multiple of estimator.period_steps", minimum=1,
     )
     xdot_source: XdotSource = spec(
         XdotSource.MODEL,
@@ -142,10 +163,6 @@ class ControllerConfig:
         30.0, "xdot_source = sensor: cut-off of the 2nd-order Butterworth low-pass on the IMU signals and the "
               "actuator state [Hz] (group delay at low frequency √2 / (2π f_c): 7.5 ms at 30 Hz)",
         minimum=0.0, exclusive_minimum=True)
-    state_source: StateSource = spec(
-        StateSource.ESTIMATE,
-        "estimate: fly on /odom; truth: fly on the ground truth (EA still takes Σ from /odom), to tell estimator "
-        "effects from controller effects")
     lqr: LqrConfig = section(LqrConfig, "lqr.")
     flatness: FlatnessConfig = section(FlatnessConfig, "flatness.")
     model: ControllerModelConfig = section(ControllerModelConfig, "model.")

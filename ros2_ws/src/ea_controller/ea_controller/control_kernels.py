@@ -18,8 +18,9 @@ from ea_model.jit import kernel
 from ea_model.mixer import is_saturated_kernel, saturate_wrench_into
 from ea_model.params import P_GRAVITY, P_INDUCED_DRAG, P_MASS, P_MAX_ROTOR_THRUST
 from ea_model.rotations import euler_zyx_from_rotmat_into, quat_to_rotmat_into
-from ea_model.state import STATE_DIM
-from ea_model.vectors import (
+from ea_model.state import STATE_DIM, state_from_odometry_into
+
+from ea_controller.diagnostics import (
     D_DELTA_NORM,
     D_DET_CORRELATION,
     D_EA,
@@ -32,7 +33,6 @@ from ea_model.vectors import (
     D_RHO_WW_MEAN,
     D_SATURATED,
     D_THRUST_CAPPED,
-    state_from_odometry_into,
 )
 
 # Gains vector of the flatness law (FlatnessConfig.packed).

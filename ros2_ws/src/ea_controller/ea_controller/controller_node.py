@@ -23,16 +23,16 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import field_specs, from_params
+from ea_model.mixer import WRENCH_SIZE
 from ea_model.params import VehicleParams
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_schedule import sensor_schedule
 from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
 from ea_model.settings import InitialConditions
-from ea_model.vectors import WRENCH_SIZE
-from ea_model.vocabulary import Mode, StateSource, XdotSource
+from ea_model.timing import StateSource
 from ea_ros.node_support import FlightNode, spin_node
-from ea_ros.protocol import decode_manifest, encode_controller_diagnostics, stamp_of_step
+from ea_ros.protocol import decode_manifest, stamp_of_step
 from ea_ros.topics import CMD, CONTROLLER_DIAGNOSTICS, GROUND_TRUTH, IMU, ODOM, REFERENCE, SIM_STEP
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
@@ -41,7 +41,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from ea_controller.config import MODE_PARAMETER, SECTIONS, ControllerConfig
+from ea_controller.config import MODE_PARAMETER, SECTIONS, ControllerConfig, Mode, XdotSource
+from ea_controller.diagnostics import encode_controller_diagnostics
 from ea_controller.indi import Controller
 
 MODES = tuple(mode.value for mode in Mode)

@@ -37,23 +37,19 @@ from ea_model.jacobians import acceleration_input_jacobian
 from ea_model.params import VehicleParams
 from ea_model.reference_state import ReferenceState
 from ea_model.settings import InitialConditions
-from ea_model.state import INPUT_DIM, hover_state
-from ea_model.vectors import (
-    D_DELTA_NORM,
-    D_DET_CORRELATION,
-    D_EA,
-    D_SATURATED,
-    DIAGNOSTICS_SIZE,
+from ea_model.state import (
+    INPUT_DIM,
     ODOM_ANGULAR,
     ODOM_LINEAR,
     ODOM_SIZE,
     ODOM_TWIST_COVARIANCE,
+    hover_state,
     state_from_odometry_into,
     state_to_odometry_into,
 )
-from ea_model.vocabulary import Mode, StateSource, VirtualInputLaw, XdotSource
+from ea_model.timing import StateSource
 
-from ea_controller.config import ControllerConfig
+from ea_controller.config import ControllerConfig, Mode, VirtualInputLaw, XdotSource
 from ea_controller.control_kernels import (
     LAW_FLATNESS,
     LAW_LQR,
@@ -64,6 +60,7 @@ from ea_controller.control_kernels import (
     indi_command_kernel,
     sensor_acceleration_into,
 )
+from ea_controller.diagnostics import D_DELTA_NORM, D_DET_CORRELATION, D_EA, D_SATURATED, DIAGNOSTICS_SIZE
 from ea_controller.virtual_input import lqr_gain
 
 TWIST_NAMES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")

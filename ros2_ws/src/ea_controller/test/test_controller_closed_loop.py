@@ -13,14 +13,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ea_controller.config import ControllerConfig, LqrConfig
+from ea_controller.config import ControllerConfig, LqrConfig, Mode, VirtualInputLaw
 from ea_controller.indi import Controller
 from ea_model.integrator import propagate
 from ea_model.params import VehicleParams
 from ea_model.reference_state import ReferenceState
 from ea_model.rotations import quat_from_euler_zyx
 from ea_model.state import make_state, to_euler_state
-from ea_model.vocabulary import Mode, VirtualInputLaw
 
 HoverFactory = Callable[..., ReferenceState]
 LemniscateFactory = Callable[..., Any]  # conftest.Lemniscate (a conftest cannot be imported by name)

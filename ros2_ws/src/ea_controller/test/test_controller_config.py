@@ -8,9 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from ea_controller.config import SECTIONS, ControllerConfig, FlatnessConfig, LqrConfig
+from ea_controller.config import SECTIONS, ControllerConfig, FlatnessConfig, LqrConfig, Mode, VirtualInputLaw
 from ea_model.config import ConfigError, check_known, field_specs, from_params, load_params_file
-from ea_model.vocabulary import Mode, VirtualInputLaw
 
 CONFIG_DIR = Path(__file__).resolve().parents[4] / "config"
 PREFIX = "controller."

@@ -15,21 +15,20 @@ from typing import Any
 import numpy as np
 import pytest
 from ea_controller.awareness import correlation_matrix
-from ea_controller.config import ControllerConfig
+from ea_controller.config import ControllerConfig, Mode
 from ea_controller.control_kernels import input_pinv_into
+from ea_controller.diagnostics import D_EA, D_EA_CHANGE, D_SATURATED
 from ea_controller.indi import Controller, constant_input_pinv, hover_wrench, indi_command
 from ea_controller.virtual_input import lqr_gain, virtual_input_flatness, virtual_input_lqr
 from ea_model.dynamics import acceleration_rows, aero_force
 from ea_model.integrator import actuator_step, propagate
 from ea_model.jacobians import acceleration_input_jacobian
 from ea_model.mixer import is_saturated, wrench_to_rotor_thrusts
-from ea_model.params import VehicleParams
+from ea_model.params import ActuatorLag, VehicleParams
 from ea_model.reference_state import ReferenceState
 from ea_model.rotations import quat_from_euler_zyx
 from ea_model.settings import InitialConditions
-from ea_model.state import hover_state, make_state
-from ea_model.vectors import D_EA, D_EA_CHANGE, D_SATURATED, ODOM_SIZE, ODOM_TWIST_COVARIANCE, state_to_odometry_into
-from ea_model.vocabulary import ActuatorLag, Mode
+from ea_model.state import ODOM_SIZE, ODOM_TWIST_COVARIANCE, hover_state, make_state, state_to_odometry_into
 
 LemniscateFactory = Callable[..., Any]  # conftest.Lemniscate (a conftest cannot be imported by name)
 HoverFactory = Callable[..., ReferenceState]

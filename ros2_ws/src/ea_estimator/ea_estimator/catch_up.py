@@ -13,8 +13,8 @@ with :meth:`StepBatch.add` and runs it with :meth:`StepBatch.run` (a full batch 
 from __future__ import annotations
 
 import numpy as np
+from ea_model.sensor_suite import IMU_SIZE, POSE_SIZE, TWIST_SIZE
 from ea_model.state import INPUT_DIM
-from ea_model.vectors import IMU_SIZE, POSE_SIZE, TWIST_SIZE
 
 from ea_estimator.ekf import Estimator
 from ea_estimator.ekf_batch import batch_kernel

@@ -4,9 +4,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 from ea_model.config import ConfigError, Sections, spec
-from ea_model.vocabulary import AttitudeResidual, CovariancePropagation
+
+
+class CovariancePropagation(StrEnum):
+    """EKF covariance prediction: the discrete transition Φ = exp(FΔt), or the public code's P = F P Fᵀ + Q
+    with the continuous Jacobian F (reproduces the code; not a recommended filter)."""
+
+    DISCRETE = "discrete"
+    CONTINUOUS_JACOBIAN = "continuous_jacobian"
+
+
+class AttitudeResidual(StrEnum):
+    """The EKF's attitude innovation: the wrap-free rotation vector log(q̂* q_meas), or that plus the 2π the
+    public code's unwrapped Euler yaw difference carries across ±π (S_Solve.m 34: the code's quirk, not a
+    recommendation)."""
+
+    ROTATION_VECTOR = "rotation_vector"
+    PAPER_CODE_UNWRAPPED_YAW = "paper_code_unwrapped_yaw"
+
 
 GROUPS = 4
 """Error-coordinate groups of three: position, body velocity, attitude, body rates."""

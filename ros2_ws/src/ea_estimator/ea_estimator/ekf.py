@@ -40,11 +40,18 @@ from functools import lru_cache
 import numpy as np
 from ea_model.params import VehicleParams
 from ea_model.settings import InitialConditions
-from ea_model.state import ERROR_DIM, INPUT_DIM, STATE_DIM, difference, retract
-from ea_model.vectors import ODOM_POSE_COVARIANCE, ODOM_SIZE, ODOM_TWIST_COVARIANCE
-from ea_model.vocabulary import AttitudeResidual, CovariancePropagation
+from ea_model.state import (
+    ERROR_DIM,
+    INPUT_DIM,
+    ODOM_POSE_COVARIANCE,
+    ODOM_SIZE,
+    ODOM_TWIST_COVARIANCE,
+    STATE_DIM,
+    difference,
+    retract,
+)
 
-from ea_estimator.config import EstimatorConfig
+from ea_estimator.config import AttitudeResidual, CovariancePropagation, EstimatorConfig
 from ea_estimator.ekf_kernels import (
     ACCEL,
     ACCEPTED,

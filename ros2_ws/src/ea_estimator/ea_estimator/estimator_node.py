@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from ea_controller.config import ControllerConfig
 from ea_model.config import field_specs, from_params
 from ea_model.params import VehicleParams
 from ea_model.plant_config import PlantConfig
@@ -30,6 +29,7 @@ from ea_model.sensor_schedule import sensor_schedule
 from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
 from ea_model.settings import InitialConditions
+from ea_model.timing import ControlLoop
 from ea_ros.node_support import FlightNode, spin_node
 from ea_ros.protocol import decode_manifest, restamp, stamp_of_step
 from ea_ros.topics import CMD, IMU, ODOM, POSITION, SIM_STEP, VELOCITY
@@ -51,7 +51,7 @@ class EstimatorNode(FlightNode):
 
     def __init__(self) -> None:
         extra = {**field_specs(PlantConfig, "sim."), **field_specs(SensorsConfig, "sensors."),
-                 "controller.period_steps": field_specs(ControllerConfig, "controller.")["controller.period_steps"]}
+                 "controller.period_steps": field_specs(ControlLoop, "controller.")["controller.period_steps"]}
         super().__init__("ea_estimator", {**MODEL_SECTIONS, **ESTIMATOR_SECTIONS}, extra)
         flat, src = self.flat, self.source
         self.config = from_params(EstimatorConfig, flat, "estimator.", src)

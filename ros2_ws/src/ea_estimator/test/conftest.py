@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from ea_model.vectors import (
+from ea_model.sensor_suite import (
     IMU_ANGULAR_VELOCITY,
     IMU_ANGULAR_VELOCITY_COVARIANCE,
     IMU_LINEAR_ACCELERATION,

@@ -23,12 +23,18 @@ from ea_model.mixer import saturate_wrench
 from ea_model.params import VehicleParams
 from ea_model.rotations import quat_exp, quat_multiply, quat_to_rotmat, skew, so3_log
 from ea_model.settings import InitialConditions
-from ea_model.state import ERR_ATT, ERR_POS, QUAT, difference, hover_state, make_state, retract
-from ea_model.vectors import (
+from ea_model.state import (
+    ERR_ATT,
+    ERR_POS,
     ODOM_ANGULAR,
     ODOM_LINEAR,
     ODOM_ORIENTATION_XYZW,
     ODOM_POSITION,
+    QUAT,
+    difference,
+    hover_state,
+    make_state,
+    retract,
 )
 from scipy.stats import chi2
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ea_bringup.closed_loop import build_components
-from ea_bringup.flight_config import FlightConfig, flight_config, with_duration
 from ea_estimator.catch_up import StepBatch
 from ea_estimator.ekf import Estimator
+from ea_flight.flight_config import FlightConfig, flight_config, with_duration
 
 Sample = tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None]
 

@@ -16,12 +16,11 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from ea_estimator.config import EstimatorConfig
+from ea_estimator.config import AttitudeResidual, EstimatorConfig
 from ea_estimator.ekf import Estimator
 from ea_model.params import VehicleParams
 from ea_model.settings import InitialConditions
 from ea_model.state import make_state
-from ea_model.vocabulary import AttitudeResidual
 from scipy.spatial.transform import Rotation
 
 PARAMS = VehicleParams()

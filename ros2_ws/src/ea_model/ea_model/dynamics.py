@@ -148,7 +148,7 @@ def aero_force_jacobian(body_velocity: np.ndarray, params: VehicleParams) -> np.
 
 def aero_moment(body_rates: np.ndarray, params: VehicleParams, body_velocity: np.ndarray | None = None) -> np.ndarray:
     """Rotational damping tau_aero^B = -D_omega omega^B (× |v^B| with rotational_damping_law = speed_scaled)."""
-    from ea_model.vocabulary import DampingLaw
+    from ea_model.params import DampingLaw
 
     scale = 1.0
     if params.rotational_damping_law == DampingLaw.SPEED_SCALED:

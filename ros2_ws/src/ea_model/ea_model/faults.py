@@ -28,9 +28,22 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from enum import StrEnum
 
 from ea_model.config import ConfigError
-from ea_model.vocabulary import FaultKind, Sensor
+from ea_model.sensor_suite import Sensor
+
+
+class FaultKind(StrEnum):
+    """Sensor fault kinds of ``sim.faults`` (see :mod:`ea_sim.faults`)."""
+
+    POSITION_OUTAGE = "position_outage"
+    IMU_DROPOUT = "imu_dropout"
+    ATTITUDE_DROPOUT = "attitude_dropout"
+    POSITION_OUTLIER = "position_outlier"
+    NOISE_SCALE = "noise_scale"
+    SENSOR_DELAY = "sensor_delay"
+
 
 FAULTS_PARAMETER = "sim.faults"
 DROPOUT_KINDS = {FaultKind.POSITION_OUTAGE: Sensor.POSITION, FaultKind.IMU_DROPOUT: Sensor.IMU,

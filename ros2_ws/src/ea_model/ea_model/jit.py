@@ -32,7 +32,6 @@ KERNEL_MODULES = (
     "ea_model.jit",
     "ea_model.rotations",
     "ea_model.state",
-    "ea_model.vectors",
     "ea_model.mixer",
     "ea_model.dynamics",
     "ea_model.integrator",

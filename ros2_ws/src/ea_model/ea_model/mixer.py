@@ -31,6 +31,26 @@ from ea_model.params import (
     VehicleParams,
 )
 
+# geometry_msgs/WrenchStamped: force (x, y, z), torque (x, y, z); the collective thrust is force.z
+WRENCH_SIZE = 6
+WRENCH_THRUST = 2
+WRENCH_TORQUE = slice(3, 6)
+
+
+def wrench_vector(u: np.ndarray) -> np.ndarray:
+    """The 6-float wrench message vector of a wrench u = (thrust, tau_x, tau_y, tau_z)."""
+    out = np.zeros(WRENCH_SIZE)
+    out[WRENCH_THRUST] = u[0]
+    out[WRENCH_TORQUE] = u[1:4]
+    return out
+
+
+def wrench_from_vector(vector: np.ndarray) -> np.ndarray:
+    """u = (thrust, tau_x, tau_y, tau_z) of wrench message vectors (6,) or (N, 6)."""
+    vector = np.asarray(vector, dtype=float)
+    return np.concatenate([vector[..., WRENCH_THRUST:WRENCH_THRUST + 1], vector[..., WRENCH_TORQUE]], axis=-1)
+
+
 SATURATION_TOLERANCE = 1e-9
 
 

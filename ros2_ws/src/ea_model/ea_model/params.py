@@ -10,12 +10,34 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from functools import cached_property
 
 import numpy as np
 
 from ea_model.config import spec
-from ea_model.vocabulary import ActuatorLag, DampingLaw, Saturation
+
+
+class Saturation(StrEnum):
+    """What limits the delivered wrench: the four rotors' thrust range, or a per-component box (public code)."""
+
+    ROTOR = "rotor"
+    WRENCH_BOX = "wrench_box"
+
+
+class ActuatorLag(StrEnum):
+    """First-order actuator lag: exact exponential inside the step, or the public code's forward Euler."""
+
+    EXACT = "exact"
+    EULER = "euler"
+
+
+class DampingLaw(StrEnum):
+    """Rotational damping: linear in the body rates (−D_ω ω), or scaled by the speed (−D_ω ‖v‖ ω, public code)."""
+
+    LINEAR = "linear"
+    SPEED_SCALED = "speed_scaled"
+
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 

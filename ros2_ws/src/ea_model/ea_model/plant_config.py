@@ -8,10 +8,18 @@ them (the flight's duration and fault schedule); the plant itself is ``ea_sim``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 from ea_model.config import ConfigError, section, spec
 from ea_model.faults import FAULTS_HELP, FaultSchedule, parse_faults
-from ea_model.vocabulary import InitialCommand
+
+
+class InitialCommand(StrEnum):
+    """The wrench the rotors deliver at t = 0: the reference's collective thrust, m g, or nothing (public code)."""
+
+    REFERENCE = "reference"
+    HOVER = "hover"
+    ZERO = "zero"
 
 
 @dataclass(frozen=True)

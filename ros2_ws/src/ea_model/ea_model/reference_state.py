@@ -16,15 +16,17 @@ import numpy as np
 from ea_model.params import VehicleParams
 from ea_model.rotations import euler_zyx_from_quat_many, quat_to_rotmat_many, rotmat_to_quat
 from ea_model.state import make_state
-from ea_model.vectors import (
-    SETPOINT_ACCELERATION,
-    SETPOINT_BODY_ANGULAR_ACCELERATION,
-    SETPOINT_BODY_RATES,
-    SETPOINT_ORIENTATION_XYZW,
-    SETPOINT_POSITION,
-    SETPOINT_SIZE,
-    SETPOINT_VELOCITY,
-)
+
+# trajectory_msgs/MultiDOFJointTrajectory with one point: transforms[0] (translation, rotation x, y, z, w),
+# velocities[0] (linear = world velocity, angular = body rates), accelerations[0] (linear = world
+# acceleration, angular = body angular acceleration)
+SETPOINT_POSITION = slice(0, 3)
+SETPOINT_ORIENTATION_XYZW = slice(3, 7)
+SETPOINT_VELOCITY = slice(7, 10)
+SETPOINT_BODY_RATES = slice(10, 13)
+SETPOINT_ACCELERATION = slice(13, 16)
+SETPOINT_BODY_ANGULAR_ACCELERATION = slice(16, 19)
+SETPOINT_SIZE = 19
 
 
 @dataclass(frozen=True)

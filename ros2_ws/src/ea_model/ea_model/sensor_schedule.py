@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ea_model.faults import DROPOUT_KINDS, FaultSchedule, delay_steps, parse_faults
-from ea_model.sensor_suite import SensorsConfig, steps_per_sample
-from ea_model.vocabulary import FaultKind, Sensor
+from ea_model.faults import DROPOUT_KINDS, FaultKind, FaultSchedule, delay_steps, parse_faults
+from ea_model.sensor_suite import Sensor, SensorsConfig
+from ea_model.timing import steps_per_sample
 
 #: The message topic (relative name) that carries each sensor's samples (the AHRS attitude rides on /imu).
 SENSOR_TOPICS = {Sensor.IMU: "imu", Sensor.ATTITUDE: "imu", Sensor.POSITION: "position", Sensor.VELOCITY: "velocity"}

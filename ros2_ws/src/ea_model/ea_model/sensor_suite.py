@@ -8,9 +8,45 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 from ea_model.config import ConfigError, section, spec
-from ea_model.vocabulary import Sensor
+
+# sensor_msgs/Imu: orientation (x, y, z, w), orientation_covariance (9), angular_velocity, its covariance (9),
+# linear_acceleration, its covariance (9). A covariance[0] of -1 marks a quantity not provided (REP-145).
+IMU_ORIENTATION_XYZW = slice(0, 4)
+IMU_ORIENTATION_COVARIANCE = slice(4, 13)
+IMU_ANGULAR_VELOCITY = slice(13, 16)
+IMU_ANGULAR_VELOCITY_COVARIANCE = slice(16, 25)
+IMU_LINEAR_ACCELERATION = slice(25, 28)
+IMU_LINEAR_ACCELERATION_COVARIANCE = slice(28, 37)
+IMU_SIZE = 37
+
+# geometry_msgs/PoseWithCovarianceStamped: position, orientation (x, y, z, w), covariance (6x6)
+POSE_POSITION = slice(0, 3)
+POSE_ORIENTATION_XYZW = slice(3, 7)
+POSE_COVARIANCE = slice(7, 43)
+POSE_SIZE = 43
+
+# geometry_msgs/TwistWithCovarianceStamped: linear, angular, covariance (6x6)
+TWIST_LINEAR = slice(0, 3)
+TWIST_ANGULAR = slice(3, 6)
+TWIST_COVARIANCE = slice(6, 42)
+TWIST_SIZE = 42
+
+
+NOT_PROVIDED = -1.0
+"""REP-145: a covariance whose first element is -1 marks the quantity as not provided."""
+
+
+class Sensor(StrEnum):
+    """The simulated sensors (one noise source each; the IMU carries gyro and accelerometer)."""
+
+    IMU = "imu"
+    ATTITUDE = "attitude"
+    POSITION = "position"
+    VELOCITY = "velocity"
+
 
 OUTAGES_HELP = "outage windows 'start:end[,start:end...]' in seconds ('' = none); no samples inside"
 
@@ -111,13 +147,3 @@ class SensorsConfig:
         return float(getattr(self, sensor.value).rate_hz)
 
 
-def steps_per_sample(rate_hz: float, dt: float, name: str) -> int:
-    """The sample period in steps; the rate must divide the step rate 1/dt exactly."""
-    ratio = 1.0 / (rate_hz * dt)
-    steps = round(ratio)
-    if steps < 1 or abs(ratio - steps) > 1e-6 * ratio:
-        raise ConfigError(
-            f"parameter '{name}' = {rate_hz!r} Hz: the sample period must be a whole number of steps "
-            f"of dt = {dt} s (allowed: 1/(n dt) for n = 1, 2, ..., at most {1.0 / dt:g} Hz)"
-        )
-    return steps

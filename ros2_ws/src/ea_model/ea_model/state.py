@@ -27,6 +27,55 @@ from ea_model.rotations import (
     relative_rotation_vector_into,
 )
 
+# nav_msgs/Odometry: pose.pose.position, pose.pose.orientation (x, y, z, w), pose.covariance (6x6 row major),
+# twist.twist.linear, twist.twist.angular, twist.covariance (6x6 row major)
+ODOM_POSITION = slice(0, 3)
+ODOM_ORIENTATION_XYZW = slice(3, 7)
+ODOM_POSE_COVARIANCE = slice(7, 43)
+ODOM_LINEAR = slice(43, 46)
+ODOM_ANGULAR = slice(46, 49)
+ODOM_TWIST_COVARIANCE = slice(49, 85)
+ODOM_SIZE = 85
+
+
+@kernel
+def state_from_odometry_into(odometry: np.ndarray, x: np.ndarray) -> None:
+    """x (13-state, q = (w, x, y, z)) from an odometry vector."""
+    for i in range(3):
+        x[i] = odometry[i]
+        x[3 + i] = odometry[43 + i]
+        x[10 + i] = odometry[46 + i]
+    x[6] = odometry[6]
+    x[7] = odometry[3]
+    x[8] = odometry[4]
+    x[9] = odometry[5]
+
+
+@kernel
+def state_to_odometry_into(x: np.ndarray, odometry: np.ndarray) -> None:
+    """The pose and twist of an odometry vector from a 13-state (covariances untouched)."""
+    for i in range(3):
+        odometry[i] = x[i]
+        odometry[43 + i] = x[3 + i]
+        odometry[46 + i] = x[10 + i]
+    odometry[3] = x[7]
+    odometry[4] = x[8]
+    odometry[5] = x[9]
+    odometry[6] = x[6]
+
+
+def states_from_odometry(odometry: np.ndarray) -> np.ndarray:
+    """(N, 13) states of (N, 85) odometry vectors."""
+    odometry = np.atleast_2d(odometry)
+    out = np.empty((odometry.shape[0], 13))
+    out[:, 0:3] = odometry[:, ODOM_POSITION]
+    out[:, 3:6] = odometry[:, ODOM_LINEAR]
+    out[:, 6] = odometry[:, 6]
+    out[:, 7:10] = odometry[:, 3:6]
+    out[:, 10:13] = odometry[:, ODOM_ANGULAR]
+    return out
+
+
 STATE_DIM = 13
 ERROR_DIM = 12
 INPUT_DIM = 4

@@ -1,9 +1,9 @@
 """The one parameter schema: presets validate, unknown and derived keys are refused, configs round-trip.
 
 The schema is the union of the packages' ``SECTIONS`` tables (``ea_model.settings``, ``ea_sim.config``,
-``ea_estimator.config``, ``ea_reference.config``, ``ea_controller.config``); ``ea_bringup.flight_config``
+``ea_estimator.config``, ``ea_reference.config``, ``ea_controller.config``); ``ea_flight.flight_config``
 builds a :class:`FlightConfig` from a preset file with it. (This test lives with ``ea_model.config``,
-the schema machinery, and uses ``ea_bringup.flight_config`` as its one consumer.)
+the schema machinery, and uses ``ea_flight.flight_config`` as its one consumer.)
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ea_bringup.flight_config import (
+from ea_controller.config import SECTIONS as CONTROLLER_SECTIONS
+from ea_estimator.config import SECTIONS as ESTIMATOR_SECTIONS
+from ea_flight.flight_config import (
     SCHEMA,
     FlightConfig,
     config_from_params_text,
@@ -22,11 +24,9 @@ from ea_bringup.flight_config import (
     parameter_specs,
     params_file_text,
 )
-from ea_controller.config import SECTIONS as CONTROLLER_SECTIONS
-from ea_estimator.config import SECTIONS as ESTIMATOR_SECTIONS
 from ea_model.config import ConfigError, load_params_file
+from ea_model.plant_config import InitialCommand
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
-from ea_model.vocabulary import InitialCommand
 from ea_reference.config import SECTIONS as REFERENCE_SECTIONS
 from ea_reference.reference import make_reference
 from ea_sim.config import SECTIONS as SIM_SECTIONS

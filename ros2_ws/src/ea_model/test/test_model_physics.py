@@ -17,7 +17,7 @@ from ea_model.mixer import (
     saturate_wrench,
     wrench_to_rotor_thrusts,
 )
-from ea_model.params import VehicleParams
+from ea_model.params import ActuatorLag, DampingLaw, Saturation, VehicleParams
 from ea_model.rotations import (
     euler_zyx_from_quat,
     euler_zyx_from_rotmat,
@@ -31,7 +31,6 @@ from ea_model.rotations import (
     so3_exp,
 )
 from ea_model.state import POS, QUAT, RATE, VEL, difference, hover_state, retract
-from ea_model.vocabulary import ActuatorLag, DampingLaw, Saturation
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

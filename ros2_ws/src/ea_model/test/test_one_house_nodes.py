@@ -5,13 +5,13 @@ and checked against this rule:
 
   A node converts messages, buffers them by stamp and calls its component's one-step methods. It
   does not reimplement a step, touch a kernel, or compute the initial conditions (``initial.*``
-  comes from the parameters, derived once per flight by ``ea_bringup.flight_config``).
+  comes from the parameters, derived once per flight by ``ea_flight.flight_config``).
 
 What is checked, precisely:
 
 1. Kernels stay inside the components. From the modules that define kernels
    (``ea_model.jit.KERNEL_MODULES``: the model maths ``ea_model.integrator/dynamics/jacobians/mixer/
-   rotations/state/vectors``, ``ea_sim.plant/sensors``, ``ea_estimator.ekf_kernels``,
+   rotations/state``, ``ea_sim.plant/sensors``, ``ea_estimator.ekf_kernels``,
    ``ea_controller.control_kernels``) a node imports UPPER_CASE layout constants at most, never a
    function; it does not import the simulator's parts (``ea_sim.plant``, ``ea_sim.sensors``) or the
    noise streams (``ea_model.randomness``) at all; and it names nothing ending in ``_kernel`` or
@@ -289,7 +289,7 @@ BAD_NODES: dict[Rule, tuple[str, str, tuple[str, ...]]] = {
     rule_1_no_kernels_or_step_maths: (
         "estimator_node.py",
         "from ea_model.integrator import propagate\n"
-        "from ea_model.vectors import ODOM_SIZE, state_to_odometry_into\n"
+        "from ea_model.state import ODOM_SIZE, state_to_odometry_into\n"
         "from ea_estimator.ekf_kernels import predict_kernel\n",
         ("imports propagate", "state_to_odometry_into", "predict_kernel")),
     rule_2_components_built_by_their_node: (
@@ -314,7 +314,7 @@ BAD_NODES: dict[Rule, tuple[str, str, tuple[str, ...]]] = {
          "writes into its Estimator (estimator.covariance")),
     rule_4_no_initial_conditions: (
         "controller_node.py",
-        "from ea_bringup.flight_config import initial_conditions\n"
+        "from ea_flight.flight_config import initial_conditions\n"
         "x0 = InitialConditions(state=hover_state())\n"
         "flat['initial.command']\n",
         ("imports initial_conditions", "builds InitialConditions", "uses hover_state", "'initial.command'",

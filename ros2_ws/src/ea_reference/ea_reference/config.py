@@ -11,9 +11,40 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from enum import StrEnum
 
 from ea_model.config import ConfigError, Sections, check_value, spec
-from ea_model.vocabulary import ReferenceConstruction, ReferenceKind, ReferenceStart, YawMode
+
+
+class ReferenceKind(StrEnum):
+    """Reference trajectory: tilted lemniscate, hover at the center, or the lateral velocity step."""
+
+    LEMNISCATE = "lemniscate"
+    HOVER = "hover"
+    LATERAL_STEP = "lateral_step"
+
+
+class ReferenceStart(StrEnum):
+    """How a lemniscate starts: in motion on the curve, or at rest with a time-scaling ramp."""
+
+    ON_REFERENCE = "on_reference"
+    FROM_HOVER = "from_hover"
+
+
+class YawMode(StrEnum):
+    """Lemniscate heading: tangent to the horizontal path, or zero."""
+
+    TANGENT = "tangent"
+    ZERO = "zero"
+
+
+class ReferenceConstruction(StrEnum):
+    """How the reference attitude and rates follow from the flat outputs: exact differential flatness, or the
+    public code's f_Trajectory.m (roll/pitch split of the yaw-frame acceleration, numerical rates)."""
+
+    FLATNESS = "flatness"
+    PAPER_CODE = "paper_code"
+
 
 PREFIX = "reference."
 

@@ -28,9 +28,7 @@ from typing import Any
 
 import numpy as np
 from ea_model.params import VehicleParams
-from ea_model.reference_state import ReferenceState
-from ea_model.rotations import rotmat_to_quat_many
-from ea_model.vectors import (
+from ea_model.reference_state import (
     SETPOINT_ACCELERATION,
     SETPOINT_BODY_ANGULAR_ACCELERATION,
     SETPOINT_BODY_RATES,
@@ -38,11 +36,12 @@ from ea_model.vectors import (
     SETPOINT_POSITION,
     SETPOINT_SIZE,
     SETPOINT_VELOCITY,
+    ReferenceState,
 )
-from ea_model.vocabulary import ReferenceConstruction, ReferenceKind, ReferenceStart, YawMode
+from ea_model.rotations import rotmat_to_quat_many
 
 from ea_reference._ops import ARRAY, SCALAR, Num, Ops
-from ea_reference.config import ReferenceConfig
+from ea_reference.config import ReferenceConfig, ReferenceConstruction, ReferenceKind, ReferenceStart, YawMode
 from ea_reference.flatness import flat_attitude
 from ea_reference.paper_code import code_attitude
 from ea_reference.trajectories import (
@@ -298,7 +297,7 @@ SETPOINT_BLOCK_STEPS = 1024
 
 
 def setpoint_vectors(samples: ReferenceSamples) -> np.ndarray:
-    """(N, 19) setpoint vectors (ea_model.vectors) of stacked reference samples."""
+    """(N, 19) setpoint vectors (SETPOINT_* layout of ea_model.reference_state) of stacked reference samples."""
     out = np.empty((len(samples), SETPOINT_SIZE))
     out[:, SETPOINT_POSITION] = samples.position
     quaternions = rotmat_to_quat_many(np.ascontiguousarray(samples.rotation))

@@ -4,7 +4,7 @@ A reference is a plan, so the node publishes it ahead of the simulation clock: o
 it makes sure the setpoints up to LOOKAHEAD control periods ahead are out (and the first window
 before the flight starts), which keeps it off the graph's critical path. The message carries
 position, attitude, world velocity and acceleration, body rates and angular acceleration
-(ea_model.vectors setpoint layout); the controller derives everything else from it.
+(SETPOINT_* layout of ea_model.reference_state); the controller derives everything else from it.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ea_controller.config import ControllerConfig
 from ea_model.config import field_specs, from_params
 from ea_model.params import VehicleParams
 from ea_model.plant_config import PlantConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
+from ea_model.timing import ControlLoop
 from ea_ros.node_support import FlightNode, spin_node
 from ea_ros.protocol import decode_manifest, restamp, stamp_of_step
 from ea_ros.topics import CLOCK, REFERENCE, SIM_STEP
@@ -37,7 +37,7 @@ class ReferenceNode(FlightNode):
     """reference(t_k) for every control instant, published LOOKAHEAD control periods ahead of the clock."""
 
     def __init__(self) -> None:
-        extra = {"controller.period_steps": field_specs(ControllerConfig, "controller.")["controller.period_steps"],
+        extra = {"controller.period_steps": field_specs(ControlLoop, "controller.")["controller.period_steps"],
                  "sim.duration_s": field_specs(PlantConfig, "sim.")["sim.duration_s"]}
         super().__init__("ea_reference", {**MODEL_SECTIONS, **REFERENCE_SECTIONS}, extra)
         flat, src = self.flat, self.source

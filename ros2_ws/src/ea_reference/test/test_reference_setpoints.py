@@ -13,8 +13,8 @@ import pytest
 from ea_model.params import VehicleParams
 from ea_model.reference_state import reference_from_setpoint, setpoint_quaternions, setpoint_state12
 from ea_model.rotations import quat_to_rotmat
-from ea_model.vocabulary import ReferenceKind, ReferenceStart
 from ea_reference import ReferenceConfig, make_reference
+from ea_reference.config import ReferenceKind, ReferenceStart
 from ea_reference.reference import SETPOINT_BLOCK_STEPS, Reference, SetpointTable, setpoint_vectors
 
 PARAMS = VehicleParams()

@@ -1,7 +1,8 @@
 """The lockstep protocol's wire formats (ROS-free): stamps on the step grid, payload layouts, manifests, diagnostics.
 
 Every fixed-layout topic travels as pre-built CDR (``ea_bag.codec``): its payload is the stamp plus the
-float vector of :mod:`ea_model.vectors`, so a node encodes and decodes a message in a few µs and the
+float vector of its layout in ea_model (ODOM_*, IMU_*, SETPOINT_*, WRENCH_*, ...), so a node encodes and
+decodes a message in a few µs and the
 graph computes on exactly the floats the ROS-free loop uses. The two string-valued topics
 (``sim/step``, ``controller/diagnostics``) are DiagnosticArrays of KeyValue pairs.
 """
@@ -12,7 +13,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-import numpy as np
 from ea_bag.codec import (
     FixedLayout,
     clock_layout,
@@ -26,21 +26,6 @@ from ea_bag.codec import (
     wrench_layout,
 )
 from ea_bag.codec import restamp as restamp  # re-exported: the nodes' floor mode restamps fixed payloads
-from ea_model.vectors import (
-    D_DELTA_NORM,
-    D_DET_CORRELATION,
-    D_EA,
-    D_EA_CHANGE,
-    D_RHO_VV_MAX,
-    D_RHO_VV_MEAN,
-    D_RHO_VW_MAX,
-    D_RHO_VW_MEAN,
-    D_RHO_WW_MAX,
-    D_RHO_WW_MEAN,
-    D_SATURATED,
-    D_THRUST_CAPPED,
-    DIAGNOSTICS_SIZE,
-)
 
 from ea_ros.topics import (
     APPLIED_WRENCH,
@@ -146,37 +131,10 @@ def decode_manifest(payload: bytes) -> Manifest | None:
 
 # ------------------------------------------------------------------------------------ controller diagnostics
 
-#: KeyValue names of controller/diagnostics, in order, with the diagnostics-vector index they carry.
-DIAGNOSTIC_KEYS: tuple[tuple[str, int], ...] = (
-    ("det_corr", D_DET_CORRELATION), ("delta_norm", D_DELTA_NORM),
-    ("rho_vv_mean", D_RHO_VV_MEAN), ("rho_vv_max", D_RHO_VV_MAX), ("rho_vw_mean", D_RHO_VW_MEAN),
-    ("rho_vw_max", D_RHO_VW_MAX), ("rho_ww_mean", D_RHO_WW_MEAN), ("rho_ww_max", D_RHO_WW_MAX),
-    ("ea_change_thrust", D_EA_CHANGE), ("ea_change_tau_x", D_EA_CHANGE + 1), ("ea_change_tau_y", D_EA_CHANGE + 2),
-    ("ea_change_tau_z", D_EA_CHANGE + 3),
-)
-FLAG_KEYS: tuple[tuple[str, int], ...] = (("saturated", D_SATURATED), ("thrust_capped", D_THRUST_CAPPED))
 
 
-def encode_controller_diagnostics(stamp_ns: int, diagnostics: np.ndarray) -> bytes:
-    """controller/diagnostics of one control step: every value of the diagnostics vector, floats as repr (exact)."""
-    mode = "ea" if diagnostics[D_EA] > 0.5 else "baseline"
-    pairs = [(key, repr(float(diagnostics[index]))) for key, index in DIAGNOSTIC_KEYS]
-    pairs.insert(2, ("mode", mode))
-    pairs += [(key, "true" if diagnostics[index] > 0.5 else "false") for key, index in FLAG_KEYS]
-    return encode_diagnostics(stamp_ns, "controller", mode, "ea_controller", 0, pairs)
 
 
-def diagnostics_vector(values: Mapping[str, str]) -> np.ndarray:
-    """The diagnostics vector of decoded controller/diagnostics KeyValues (NaN for keys an older bag lacks)."""
-    out = np.full(DIAGNOSTICS_SIZE, np.nan)
-    for key, index in DIAGNOSTIC_KEYS:
-        if key in values:
-            out[index] = float(values[key])
-    for key, index in FLAG_KEYS:
-        if key in values:
-            out[index] = 1.0 if values[key] == "true" else 0.0
-    out[D_EA] = 1.0 if values.get("mode") == "ea" else 0.0
-    return out
 
 
 # ------------------------------------------------------------------------------------ progress file

@@ -7,7 +7,8 @@ namespace pushed onto the nodes (``run.py --namespace uav1``) moves the whole gr
 included; ``/rosout`` and ``/parameter_events`` are rcl's own absolute topics.
 
 Frames (REP-103/105): ENU ``world``, FLU ``base_link``; every stamp is simulation time t_k = k dt.
-What each message carries (float layouts: :mod:`ea_model.vectors`):
+What each message carries (float layouts: the layouts in ea_model: ODOM_* (state), IMU_*/POSE_*/TWIST_*
+(sensor_suite), SETPOINT_* (reference_state), WRENCH_* (mixer)):
 
 * ``clock`` — the simulation time of step k (the sim owns it).
 * ``sim/ground_truth`` — true pose in ``world`` and twist (v^B, ω^B) in ``base_link``; covariances zero

@@ -1,6 +1,7 @@
 """Validation of received messages (ROS-free), used by every receiving node of the graph.
 
-A message is checked as the float vector its payload decodes to (:mod:`ea_model.vectors`): NaN/Inf in
+A message is checked as the float vector its payload decodes to (its layout in ea_model: ODOM_*, IMU_*, POSE_*,
+TWIST_*, SETPOINT_*, WRENCH_*): NaN/Inf in
 any field the stack reads, zero/negative variances of a provided quantity (on /imu a covariance[0]
 of exactly -1 marks "not provided", REP-145), non-unit quaternions (|‖q‖ − 1| > 1e-6). A stamp off
 the dt grid or out of order is checked by :class:`MessageGuard` against the node's current step.

@@ -17,7 +17,7 @@ CORE_PACKAGES = ("ea_model", "ea_sim", "ea_estimator", "ea_reference", "ea_contr
 # the ROS-free modules of ea_ros (node_support is the rclpy side) and of ea_bringup (the rest record,
 # replay or bridge the graph)
 CORE_MODULES = ("ea_ros.topics", "ea_ros.protocol", "ea_ros.validation",
-                "ea_bringup.flight_config", "ea_bringup.closed_loop", "ea_bringup.record", "ea_bringup.flight",
+                "ea_flight.flight_config", "ea_bringup.closed_loop", "ea_flight.record", "ea_bringup.flight",
                 "ea_bringup.graph", "ea_bringup.warmup")
 
 

@@ -4,7 +4,7 @@ Done manifest and controller diagnostics: encoded payloads deserialize with rclp
 DiagnosticArray and decode back exactly (floats bit for bit, NaN included); messages rclpy serializes
 decode the same. Stamps: t_k = k dt in integer nanoseconds, off-grid stamps refused. Layouts: one per
 fixed-layout topic of the table, with the table's type and the REP-103/105 frames; the message
-vectors of ea_model.vectors land in the documented ROS fields.
+vectors of ea_model (ODOM_*, IMU_*, SETPOINT_*, WRENCH_* layouts) land in the documented ROS fields.
 """
 
 from __future__ import annotations
@@ -14,39 +14,25 @@ import math
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from ea_model.params import VehicleParams
-from ea_model.reference_state import reference_from_setpoint
-from ea_model.rotations import quat_from_euler_zyx
-from ea_model.state import make_state
-from ea_model.vectors import (
+from ea_controller.diagnostics import (
     D_DELTA_NORM,
     D_DET_CORRELATION,
     D_EA,
     D_EA_CHANGE,
     D_SATURATED,
     D_THRUST_CAPPED,
-    DIAGNOSTICS_SIZE,
-    IMU_SIZE,
-    NOT_PROVIDED,
-    ODOM_SIZE,
-    SETPOINT_SIZE,
-    state_to_odometry_into,
-    states_from_odometry,
-    wrench_from_vector,
-    wrench_vector,
-)
-from ea_ros.protocol import (
     DIAGNOSTIC_KEYS,
-    Manifest,
-    decode_manifest,
+    DIAGNOSTICS_SIZE,
     diagnostics_vector,
     encode_controller_diagnostics,
-    encode_manifest,
-    layouts,
-    stamp_of_step,
-    step_ns,
-    step_of_stamp,
 )
+from ea_model.mixer import wrench_from_vector, wrench_vector
+from ea_model.params import VehicleParams
+from ea_model.reference_state import SETPOINT_SIZE, reference_from_setpoint
+from ea_model.rotations import quat_from_euler_zyx
+from ea_model.sensor_suite import IMU_SIZE, NOT_PROVIDED
+from ea_model.state import ODOM_SIZE, make_state, state_to_odometry_into, states_from_odometry
+from ea_ros.protocol import Manifest, decode_manifest, encode_manifest, layouts, stamp_of_step, step_ns, step_of_stamp
 from ea_ros.topics import BY_NAME, SIM_STEP
 from geometry_msgs.msg import WrenchStamped
 from hypothesis import given, settings

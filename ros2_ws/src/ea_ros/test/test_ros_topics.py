@@ -23,8 +23,8 @@ from typing import Any
 import pytest
 import rclpy
 from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config
 from ea_bringup.graph import ALL_ROLES
+from ea_flight.flight_config import flight_config
 from ea_ros.topics import (
     CLOCK,
     GROUND_TRUTH,

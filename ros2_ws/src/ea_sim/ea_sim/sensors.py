@@ -4,7 +4,8 @@ Each sensor samples on the shared schedule (:mod:`ea_model.sensor_schedule`: rat
 faults), draws its white noise from its own named random stream (``sensor.<name>``, drawn only
 when the sensor takes a sample, so the ROS-free loop and the node graph consume identical
 streams) and writes the sample straight into the float vector of its ROS message
-(:mod:`ea_model.vectors`): /imu carries gyro, specific force and the AHRS attitude (a quantity not
+(IMU_*/POSE_*/TWIST_* of :mod:`ea_model.sensor_suite`): /imu carries gyro, specific force and the AHRS attitude
+(a quantity not
 sampled at that step has covariance[0] = -1), /position a fix with covariance σ² I₃, /velocity
 a body-velocity measurement. Covariances carry the *nominal* σ² even inside a noise_scale fault
 (the estimator is not told). A delayed sample keeps its true stamp and is returned, as its own
@@ -23,9 +24,7 @@ from ea_model.params import VehicleParams
 from ea_model.randomness import NormalBlocks
 from ea_model.rotations import quat_exp_into
 from ea_model.sensor_schedule import SensorSchedule
-from ea_model.sensor_suite import SensorsConfig
-from ea_model.vectors import IMU_SIZE, NOT_PROVIDED, POSE_SIZE, TWIST_SIZE
-from ea_model.vocabulary import Sensor
+from ea_model.sensor_suite import IMU_SIZE, NOT_PROVIDED, POSE_SIZE, TWIST_SIZE, Sensor, SensorsConfig
 
 UNKNOWN_VARIANCE = 1.0e12
 """Variance written for a quantity a message carries but the sensor does not measure (the fix's orientation,

@@ -30,14 +30,13 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from ea_controller.config import ControllerConfig
 from ea_model.config import field_specs, from_params
 from ea_model.params import VehicleParams
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
 from ea_model.settings import InitialConditions, RunSettings
-from ea_model.vocabulary import StateSource
+from ea_model.timing import ControlLoop, StateSource
 from ea_ros.node_support import FlightNode, spin, spin_node
 from ea_ros.protocol import Manifest, Progress, encode_manifest, format_progress, restamp, stamp_of_step
 from ea_ros.topics import (
@@ -81,7 +80,7 @@ class SimNode(FlightNode):
     polls_inputs = True  # real time: it paces the flight, polling its inputs while it waits for the next step
 
     def __init__(self) -> None:
-        controller_specs = field_specs(ControllerConfig, "controller.")
+        controller_specs = field_specs(ControlLoop, "controller.")
         extra = {name: controller_specs[name] for name in ("controller.period_steps", "controller.state_source")}
         super().__init__("ea_sim", {**MODEL_SECTIONS, **SIM_SECTIONS}, extra)
         flat, src = self.flat, self.source

@@ -2,7 +2,8 @@
 
 :class:`Simulator` is what the ROS-free loop composes and what ``ea_sim``'s node wraps: per step,
 :meth:`sense` (the samples of t_k), then, once cmd_k is known, :meth:`stop_reason` and
-:meth:`advance`. Its outputs are the float vectors of the sim's messages (:mod:`ea_model.vectors`):
+:meth:`advance`. Its outputs are the float vectors of the sim's messages (ODOM_* of ea_model.state,
+IMU_*/POSE_*/TWIST_* of ea_model.sensor_suite):
 ``truth`` (/sim/ground_truth, zero covariances) and ``applied_wrench`` (/sim/applied_wrench, the
 wrench the rotors deliver at t_k), refreshed by :meth:`sense`.
 """
@@ -10,12 +11,13 @@ wrench the rotors deliver at t_k), refreshed by :meth:`sense`.
 from __future__ import annotations
 
 import numpy as np
+from ea_model.mixer import WRENCH_SIZE, WRENCH_THRUST
 from ea_model.params import VehicleParams
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_schedule import SensorSchedule, sensor_schedule
 from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import InitialConditions
-from ea_model.vectors import ODOM_SIZE, WRENCH_SIZE, WRENCH_THRUST, state_to_odometry_into
+from ea_model.state import ODOM_SIZE, state_to_odometry_into
 
 from ea_sim.plant import Plant
 from ea_sim.sensors import SensorFrame, SensorSuite

@@ -1,6 +1,6 @@
 """Sensor fault schedule: parsing (errors name field, value, syntax) and its effect on the samples.
 
-The samples are the message-shaped vectors of :class:`ea_sim.sensors.SensorSuite` (``ea_model.vectors``
+The samples are the message-shaped vectors of :class:`ea_sim.sensors.SensorSuite` (``ea_model.sensor_suite`` layouts
 layout): /imu carries gyro, accelerometer and AHRS attitude (a quantity not sampled has
 covariance[0] = -1), /position and /velocity their fixes; a late sample comes in ``frame.late``
 with its own (older) stamp step.
@@ -13,23 +13,21 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from ea_model.config import ConfigError
-from ea_model.faults import Fault, fault_windows, parse_faults
+from ea_model.faults import Fault, FaultKind, fault_windows, parse_faults
 from ea_model.params import VehicleParams
 from ea_model.sensor_schedule import sensor_schedule
 from ea_model.sensor_suite import (
-    AttitudeSensorConfig,
-    ImuConfig,
-    PositionSensorConfig,
-    SensorsConfig,
-    VelocitySensorConfig,
-)
-from ea_model.vectors import (
     IMU_ANGULAR_VELOCITY_COVARIANCE,
     IMU_ORIENTATION_COVARIANCE,
     POSE_COVARIANCE,
     POSE_POSITION,
+    AttitudeSensorConfig,
+    ImuConfig,
+    PositionSensorConfig,
+    Sensor,
+    SensorsConfig,
+    VelocitySensorConfig,
 )
-from ea_model.vocabulary import FaultKind, Sensor
 from ea_sim.config import PlantConfig
 from ea_sim.sensors import SensorSuite
 

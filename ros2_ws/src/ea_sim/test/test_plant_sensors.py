@@ -1,6 +1,6 @@
 """Plant, sensor and simulator models against physics and statistics.
 
-Samples are read from the message-shaped vectors the suite writes (``ea_model.vectors``: quaternions
+Samples are read from the message-shaped vectors the suite writes (``ea_model.sensor_suite`` layouts: quaternions
 x, y, z, w as in ROS; a covariance[0] of -1 marks a quantity not provided).
 """
 
@@ -12,40 +12,45 @@ import numpy as np
 import pytest
 from ea_model.config import ConfigError
 from ea_model.dynamics import specific_force
+from ea_model.mixer import WRENCH_THRUST, WRENCH_TORQUE
 from ea_model.params import VehicleParams
 from ea_model.randomness import stream
 from ea_model.rotations import quat_conjugate, quat_log, quat_multiply
 from ea_model.sensor_schedule import sensor_schedule
 from ea_model.sensor_suite import (
-    AttitudeSensorConfig,
-    ImuConfig,
-    PositionSensorConfig,
-    SensorsConfig,
-    VelocitySensorConfig,
-    steps_per_sample,
-)
-from ea_model.settings import InitialConditions
-from ea_model.state import POS, QUAT, RATE, VEL, difference, hover_state, make_state
-from ea_model.vectors import (
     IMU_ANGULAR_VELOCITY,
     IMU_ANGULAR_VELOCITY_COVARIANCE,
     IMU_LINEAR_ACCELERATION,
     IMU_LINEAR_ACCELERATION_COVARIANCE,
     IMU_ORIENTATION_COVARIANCE,
     IMU_ORIENTATION_XYZW,
+    POSE_COVARIANCE,
+    POSE_POSITION,
+    TWIST_COVARIANCE,
+    TWIST_LINEAR,
+    AttitudeSensorConfig,
+    ImuConfig,
+    PositionSensorConfig,
+    SensorsConfig,
+    VelocitySensorConfig,
+)
+from ea_model.settings import InitialConditions
+from ea_model.state import (
     ODOM_ANGULAR,
     ODOM_LINEAR,
     ODOM_ORIENTATION_XYZW,
     ODOM_POSE_COVARIANCE,
     ODOM_POSITION,
     ODOM_TWIST_COVARIANCE,
-    POSE_COVARIANCE,
-    POSE_POSITION,
-    TWIST_COVARIANCE,
-    TWIST_LINEAR,
-    WRENCH_THRUST,
-    WRENCH_TORQUE,
+    POS,
+    QUAT,
+    RATE,
+    VEL,
+    difference,
+    hover_state,
+    make_state,
 )
+from ea_model.timing import steps_per_sample
 from ea_sim.config import PlantConfig
 from ea_sim.plant import Plant
 from ea_sim.sensors import SensorFrame, SensorSuite

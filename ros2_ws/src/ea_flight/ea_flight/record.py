@@ -14,13 +14,23 @@ import json
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zstandard
-from ea_model.state import STATE_DIM
-from ea_model.vectors import D_EA, D_SATURATED, DIAGNOSTICS_SIZE, ODOM_SIZE, SETPOINT_SIZE, states_from_odometry
+from ea_controller.diagnostics import D_EA, D_SATURATED, DIAGNOSTICS_SIZE
+from ea_model.reference_state import SETPOINT_SIZE
+from ea_model.state import ODOM_SIZE, STATE_DIM, states_from_odometry
+
+
+class Backend(StrEnum):
+    """Where a flight runs: the ROS 2 node graph, or the ROS-free loop in one process."""
+
+    GRAPH = "graph"
+    CORE = "core"
+
 
 RECORD_FILE = "record.zip"
 RECORD_SCHEMA_VERSION = 1

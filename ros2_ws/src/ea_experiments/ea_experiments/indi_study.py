@@ -9,8 +9,8 @@ the matched model and the mass mismatch at T = 10 s, and on paper_code (T = 20 s
 source needs the accelerometer and the gyro; a preset that measures no specific force (paper_code)
 flies model and observer only. Every cell flies baseline and EA with the same seeds.
 
-:func:`default_cells` lists the cells, :func:`plan_jobs` their flights (``ea_analysis.sweep.Job``, run
-resumably by ``ea_analysis.sweep_runner``), :func:`aggregate` turns the score rows into one row per cell
+:func:`default_cells` lists the cells, :func:`plan_jobs` their flights (``ea_experiments.sweep.Job``, run
+resumably by ``ea_experiments.sweep_runner``), :func:`aggregate` turns the score rows into one row per cell
 (mean ± std per mode, early stops, the seed-paired EA-vs-baseline interval) and one row per (cell, mode,
 source ≠ model) with the seed-paired interval of that source against model-based INDI in the same cell
 (both through :func:`paired_comparison`, on ``ea_analysis.statistics``). :func:`write_page` draws the
@@ -38,9 +38,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from ea_bag.provenance import stamp
-from ea_model.vocabulary import Mode, StateSource, XdotSource
-
 from ea_analysis.plotting import EXTRA_COLOURS
 from ea_analysis.results_page import _fmt, _pm
 from ea_analysis.statistics import (
@@ -51,9 +48,13 @@ from ea_analysis.statistics import (
     stopped_count,
     stopped_text,
 )
-from ea_analysis.sweep import Job, plan, write_csv
-from ea_analysis.sweep_report import INVOCATION_SETTINGS, REBUILT_SETTING, rebuild_source
-from ea_analysis.sweep_runner import DaskRunner, LocalRunner, Runner, default_workers, execute
+from ea_bag.provenance import stamp
+from ea_controller.config import Mode, XdotSource
+from ea_model.timing import StateSource
+
+from ea_experiments.sweep import Job, plan, write_csv
+from ea_experiments.sweep_report import INVOCATION_SETTINGS, REBUILT_SETTING, rebuild_source
+from ea_experiments.sweep_runner import DaskRunner, LocalRunner, Runner, default_workers, execute
 
 XDOT_SOURCES = tuple(s.value for s in XdotSource)
 MODES = tuple(m.value for m in Mode)
@@ -166,7 +167,7 @@ class Cell:
 @cache
 def sources_for(preset: str) -> tuple[str, ...]:
     """The xdot sources a preset can fly: sensor needs the accelerometer and the gyro."""
-    from ea_bringup.flight_config import flight_config
+    from ea_flight.flight_config import flight_config
 
     imu = flight_config(preset).sensors.imu
     return tuple(s for s in XDOT_SOURCES if s != XdotSource.SENSOR or (imu.accel_enabled and imu.gyro_enabled))
@@ -310,7 +311,7 @@ def expected_wall_s(jobs: Sequence[Job], workers: int, steps_per_s: float = ASSU
 @cache
 def _dt(preset: str) -> float:
     """The physics step of a preset [s]."""
-    from ea_bringup.flight_config import flight_config
+    from ea_flight.flight_config import flight_config
 
     return flight_config(preset).settings.dt
 
@@ -651,10 +652,9 @@ def disturbance_statements(cell_rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 def disturbance_reasoning(cells: Sequence[Cell]) -> list[str]:
     """Why the disturbances have the size they have, in the vehicle's own numbers."""
-    from ea_bringup.flight_config import flight_config
-    from ea_model.mixer import wrench_to_rotor_thrusts
-
     from ea_analysis.plotting import input_limits
+    from ea_flight.flight_config import flight_config
+    from ea_model.mixer import wrench_to_rotor_thrusts
 
     lines = []
     vehicle = flight_config(MAIN_PRESET).vehicle
@@ -692,7 +692,7 @@ def disturbance_reasoning(cells: Sequence[Cell]) -> list[str]:
 
 def source_lines(cells: Sequence[Cell]) -> list[str]:
     """Which sources each preset flies, and why."""
-    from ea_bringup.flight_config import flight_config
+    from ea_flight.flight_config import flight_config
 
     lines = []
     for preset in sorted({c.preset for c in cells}):
@@ -844,7 +844,7 @@ def run_study(options: StudyOptions, command: str, say: Printer = print) -> int:
 def flown_settings(cells: Sequence[Cell], rows: Sequence[Mapping[str, Any]], invocation: Mapping[str, str]
                    ) -> dict[str, Any]:
     """'What was flown', from the rows (and the facts of the invocation that flew them, :data:`INVOCATION_SETTINGS`;
-    :data:`ea_analysis.sweep_report.REBUILT_SETTING` when the page is rebuilt from a CSV)."""
+    :data:`ea_experiments.sweep_report.REBUILT_SETTING` when the page is rebuilt from a CSV)."""
     cycles = sorted({round(float(r["planned_duration_s"]) / float(r["value"]), 9) for r in rows})
     return {
         "cells": len(cells), "seeds": len({r["seed"] for r in rows}),

@@ -18,13 +18,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from ea_bag.provenance import stamp
-from ea_bringup.flight import fly
-from ea_bringup.flight_config import flight_config
-
 from ea_analysis.scoring import score_record
 from ea_analysis.statistics import relative_improvement_interval, stopped_count
-from ea_analysis.sweep import read_csv
+from ea_bag.provenance import stamp
+from ea_bringup.flight import fly
+from ea_flight.flight_config import flight_config
+
+from ea_experiments.sweep import read_csv
 
 PRESET = "paper_code_literal"
 #: (period [s], cycles) of the noise-free comparison, as in issue 24.

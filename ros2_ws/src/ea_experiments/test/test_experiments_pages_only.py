@@ -27,7 +27,7 @@ from typing import Any
 import pytest
 from ea_analysis import indi_study, results_page, sweep_report
 from ea_analysis.statistics import STOPPED_NOTE
-from ea_analysis.sweep import aggregate, nees_table, read_csv, write_csv
+from ea_experiments.sweep import aggregate, nees_table, read_csv, write_csv
 
 ROOT = Path(__file__).resolve().parents[4]
 RESULTS, DOCS = ROOT / "results", ROOT / "docs"

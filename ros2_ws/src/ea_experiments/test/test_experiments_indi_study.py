@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ea_analysis.indi_study import Cell, StudyOptions, default_cells, run_study
+from ea_experiments.indi_study import Cell, StudyOptions, default_cells, run_study
 from scipy import stats
 
 ROOT = Path(__file__).resolve().parents[4]

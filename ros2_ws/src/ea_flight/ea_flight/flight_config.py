@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 from ea_controller.config import SECTIONS as CONTROLLER_SECTIONS
-from ea_controller.config import ControllerConfig
+from ea_controller.config import ControllerConfig, XdotSource
 from ea_estimator.config import SECTIONS as ESTIMATOR_SECTIONS
 from ea_estimator.config import EstimatorConfig
 from ea_model.config import (
@@ -37,11 +37,10 @@ from ea_model.config import (
     to_params,
 )
 from ea_model.params import VehicleParams
-from ea_model.plant_config import PlantConfig
+from ea_model.plant_config import InitialCommand, PlantConfig
 from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
 from ea_model.settings import InitialConditions, RunSettings
-from ea_model.vocabulary import InitialCommand, XdotSource
 from ea_reference.config import SECTIONS as REFERENCE_SECTIONS
 from ea_reference.config import ReferenceConfig
 from ea_reference.reference import make_reference, reference_summary
@@ -54,7 +53,8 @@ SCHEMA: Sections = {**MODEL_SECTIONS, **SIM_SECTIONS, **ESTIMATOR_SECTIONS, **RE
 DERIVED_PREFIXES = ("initial.",)
 """Sections a preset does not set: ea_bringup derives them for each flight."""
 
-SOURCE_CONFIG_DIR = Path(__file__).resolve().parents[4] / "config"
+SOURCE_CONFIG_DIR = Path(__file__).resolve().parents[2] / "ea_bringup" / "config"
+"""The presets in a source tree (ea_bringup ships them as package data: share/ea_bringup/config)."""
 
 
 def _schema_section(cls: type) -> Any:

@@ -6,7 +6,7 @@ seed, duration and optional parameter overrides (for studies). :func:`plan` list
 per mode (flights that stopped early included, and counted: ``{mode}_stopped``) and the seed-paired
 relative improvement of EA over baseline with its Student-t interval and the smallest effect the seeds
 detect with 80 % power. :func:`read_csv` reads a committed ``runs.csv`` back into such rows (the
-pages-only rebuild). Running the jobs is :mod:`ea_analysis.sweep_runner`'s business.
+pages-only rebuild). Running the jobs is :mod:`ea_experiments.sweep_runner`'s business.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from ea_analysis.statistics import (
     mean_interval,
     minimum_detectable_effect,

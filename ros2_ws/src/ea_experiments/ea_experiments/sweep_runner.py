@@ -27,7 +27,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from pathlib import Path
 from typing import Any, Protocol
 
-from ea_analysis.sweep import Job
+from ea_experiments.sweep import Job
 
 Progress = Callable[[int, int, float, Job], None]
 """progress(done, total, eta_s, job) after each finished job."""
@@ -36,10 +36,9 @@ Progress = Callable[[int, int, float, Job], None]
 def run_job(job: Job, out_root: str | Path, backend: str = "core", domain_id: int | None = None,
             rescore: bool = False) -> dict[str, Any]:
     """Fly one job (resuming: a complete run is read back, an incomplete one is flown again); its result row."""
-    from ea_bringup.flight import fly
-    from ea_bringup.flight_config import flight_config
-
     from ea_analysis.scoring import score_recording
+    from ea_bringup.flight import fly
+    from ea_flight.flight_config import flight_config
 
     run_dir = Path(out_root) / "runs" / job.name
     done = run_dir / "score.json"

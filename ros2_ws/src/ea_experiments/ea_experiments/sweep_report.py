@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ea_analysis.sweep import (
+from ea_experiments.sweep import (
     AWARENESS_VELOCITIES,
     PAPER_PERIODS,
     Job,
@@ -42,7 +42,7 @@ from ea_analysis.sweep import (
     read_csv,
     write_csv,
 )
-from ea_analysis.sweep_runner import (
+from ea_experiments.sweep_runner import (
     DaskRunner,
     LocalRunner,
     Runner,
@@ -320,9 +320,8 @@ def awareness_outcomes(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]
     """The lateral-step rows with what the page reads of each: the reference's demand against what the vehicle
     can hold (:func:`ea_analysis.results_page.maneuver_demand` of the flight's configuration, rebuilt from its
     preset and parameters) and the det Σ̄ dip (1 − min det Σ̄ = the score's ``one_minus_det_sigma_max``)."""
-    from ea_bringup.flight_config import flight_config
-
     from ea_analysis.results_page import maneuver_demand
+    from ea_flight.flight_config import flight_config
 
     demands: dict[tuple[Any, ...], dict[str, float]] = {}
     out = []
