@@ -14,4 +14,4 @@ python -c 'from ea_bringup.warmup import ensure_warm; ensure_warm()' &
 warm=$!
 mypy || { wait "$warm" || true; exit 1; }
 wait "$warm"
-python -m pytest -n "${EA_TEST_WORKERS:-2}" --dist loadfile "$@"
+python -m pytest -n "${EA_TEST_WORKERS:-2}" --dist loadfile --durations=25 "$@"

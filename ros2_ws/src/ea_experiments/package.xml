@@ -15,10 +15,12 @@
   <exec_depend>ea_controller</exec_depend>
   <exec_depend>ea_reference</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-dask</exec_depend>
-  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-dask</exec_depend>  <!-- no rosdep key yet; pip: dask (pinned in requirements.txt); the Dask sweep runner only -->
+  <exec_depend>python3-distributed</exec_depend>  <!-- no rosdep key yet; pip: distributed (pinned in requirements.txt); the Dask sweep runner only -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-scipy</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -14,7 +14,7 @@
   <exec_depend>ea_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>  <!-- no rosdep key yet; pip: zstandard (pinned in requirements.txt) -->
   <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

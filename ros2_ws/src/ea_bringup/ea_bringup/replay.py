@@ -17,12 +17,18 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from ea_bag import BagError, read_bag_once
 from ea_bag.constants import RUN_CONFIG_METADATA_NAME
-from ea_flight.flight_config import FlightConfig, check_override, parameter_specs, parse_override
+from ea_flight.flight_config import (
+    FlightConfig,
+    check_override,
+    config_from_params_text,
+    parameter_specs,
+    parse_override,
+)
+from ea_flight.record import find_recording
 from ea_model.config import ConfigError
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_schedule import SensorSchedule, sensor_schedule
@@ -36,6 +42,8 @@ from ea_model.sensor_suite import (
 )
 from ea_ros.protocol import Manifest, decode_manifest, layouts, step_of_stamp
 from ea_ros.topics import CLOCK, CMD, IMU, ODOM, POSITION, SIM_STEP, VELOCITY, Role, resolve
+
+from ea_bringup.graph import run_graph
 
 #: What a replay may republish (relative names, in their within-step publication order).
 REPLAYABLE: tuple[str, ...] = (IMU.name, POSITION.name, VELOCITY.name, CMD.name)
@@ -85,7 +93,7 @@ def flight_schedule(sensors: SensorsConfig, plant: PlantConfig, dt: float) -> Se
     return sensor_schedule(sensors, plant.faults, dt, round(plant.duration_s / dt) + 1)
 
 
-def replay_config(recorded: FlightConfig, topics: Sequence[str], overrides: Sequence[str] | Mapping[str, Any] = (),
+def replay_config(recorded: FlightConfig, topics: Sequence[str], overrides: Sequence[str] | Mapping[str, object] = (),
                   source: str = "replay") -> FlightConfig:
     """The configuration the replay graph flies: the recorded one, ``overrides`` (``name:=value``, e.g.
     estimator tuning) applied, and the sensors of every left-out sample topic disabled.
@@ -96,7 +104,7 @@ def replay_config(recorded: FlightConfig, topics: Sequence[str], overrides: Sequ
     items = overrides.items() if isinstance(overrides, Mapping) else (parse_override(o) for o in overrides)
     flat = recorded.to_flat()
     known = parameter_specs()
-    changed: dict[str, Any] = {}
+    changed: dict[str, object] = {}
     for name, value in items:
         check_override(name, value, known)
         changed[name] = value
@@ -136,8 +144,6 @@ def _run_metadata(bag_dir: Path | str) -> dict[str, str]:
 
 def recorded_config(bag_dir: Path | str) -> tuple[FlightConfig, str]:
     """(FlightConfig, namespace) of a graph run's bag, from its stored params file text."""
-    from ea_flight.flight_config import config_from_params_text
-
     run_config = _run_metadata(bag_dir)
     text = run_config.get("params_file_text", "")
     if not text:
@@ -318,17 +324,13 @@ def compare_odometry(recorded_bag: Path | str, replayed_bag: Path | str) -> Odom
 
 
 def run_replay(source: Path | str, out: Path, domain_id: int, topics: Sequence[str] = REPLAYABLE,
-               overrides: Sequence[str] | Mapping[str, Any] = (), lookahead: int = 1) -> tuple[Path, OdomComparison]:
+               overrides: Sequence[str] | Mapping[str, object] = (), lookahead: int = 1) -> tuple[Path, OdomComparison]:
     """Replay ``topics`` of a recorded graph run (run dir or bag dir) into a fresh estimator, recorded to
     ``out``/bag; return (new bag dir, recorded vs re-estimated odom).
 
     Everything that can be checked without processes (topics, overrides, the publication plan) is
     checked first: ReplayError before any node starts.
     """
-    from ea_flight.record import find_recording
-
-    from ea_bringup.graph import run_graph
-
     if not 1 <= lookahead <= MAX_LOOKAHEAD:
         raise ReplayError(f"lookahead {lookahead}: allowed 1..{MAX_LOOKAHEAD} (the estimator accepts samples at "
                           "most one step ahead)")

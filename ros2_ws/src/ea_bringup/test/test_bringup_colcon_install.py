@@ -1,7 +1,9 @@
-"""The workspace is colcon-installable and flies from the install tree alone (issue 14, item 2).
+"""The workspace is colcon-installable and flies from the install tree alone (issue 14, item 2; issue 21).
 
-``colcon build`` (colcon pinned in requirements-test.txt) builds every package into a temporary
-build/install base; the source tree gets nothing (checked with git). Everything then runs in an
+Only ``ros2_ws/src`` is copied into a temporary workspace, as a ROS user copies packages into their own
+colcon workspace (no repository ``config/``, ``scripts/`` or README beside it), and ``colcon build``
+(colcon pinned in requirements-test.txt) builds every package there into a temporary build/install
+base; the source tree gets nothing (checked with git). Everything then runs in an
 *isolated interpreter* that cannot see the source tree: a fresh venv (stdlib only) whose one ``.pth``
 line adds a directory of symlinks to the project venv's third-party site-packages **minus** every
 ``ea_*`` entry and every ``.pth`` file, so the editable installs (``__editable__*`` finders, ``ea_*``
@@ -289,7 +291,12 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Install
     before = _git_ignored(watched) if (REPO / ".git").exists() else None
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONDONTWRITEBYTECODE", "COLCON_DEFAULTS_FILE")}
     env["COLCON_HOME"] = str(base / "colcon_home")  # no user defaults or mixins
-    cmd = [str(colcon), "--log-base", str(base / "log"), "build", "--base-paths", str(SRC),
+    # What ROS users do: copy the packages (only ros2_ws/src) into a workspace of their own and build there;
+    # nothing outside the packages (the repository's config/, scripts/, README) comes along.
+    workspace_src = base / "ws" / "src"
+    shutil.copytree(SRC, workspace_src, symlinks=False,
+                    ignore=shutil.ignore_patterns("__pycache__", "*.egg-info", "build", "install", "log", ".pytest_cache"))
+    cmd = [str(colcon), "--log-base", str(base / "log"), "build", "--base-paths", str(workspace_src),
            "--build-base", str(base / "build"), "--install-base", str(base / "install"),
            "--event-handlers", "desktop_notification-", "status-", "terminal_title-"]
     start = time.monotonic()

@@ -13,7 +13,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from ea_controller.control_kernels import OK, awareness_into, correlation_into
+from ea_controller.control_kernels import NON_FINITE_COVARIANCE, OK, awareness_into, correlation_into
+
+TWIST_NAMES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
+"""Names of the twist covariance rows (v^B, ω^B), for error messages."""
+
+
+def covariance_error(code: int, row: int, column: int, covariance: np.ndarray) -> ValueError:
+    """The ValueError for an invalid covariance Σ, naming the entry and what is allowed."""
+    value = float(covariance[row, column])
+    if code == NON_FINITE_COVARIANCE:
+        return ValueError(f"covariance: entry [{row}, {column}] = {value!r} is not finite")
+    name = f" ({TWIST_NAMES[row]})" if covariance.shape == (6, 6) else ""
+    return ValueError(f"covariance: variance [{row}, {row}] = {value!r}{name} must be positive "
+                      "(a zero or negative variance has no correlation coefficient)")
 
 
 def _as_covariance(sigma: np.ndarray) -> np.ndarray:
@@ -37,8 +50,6 @@ def correlation_matrix(sigma: np.ndarray) -> np.ndarray:
     out = np.empty_like(cov)
     code, row, column = correlation_into(cov, out)
     if code != OK:
-        from ea_controller.indi import covariance_error
-
         raise covariance_error(code, row, column, cov)
     return out
 

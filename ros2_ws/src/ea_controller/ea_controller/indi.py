@@ -32,10 +32,18 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from ea_model.config import ConfigError
+from ea_model.dynamics import acceleration_rows
 from ea_model.integrator import actuator_step_into
 from ea_model.jacobians import acceleration_input_jacobian
 from ea_model.params import VehicleParams
 from ea_model.reference_state import ReferenceState
+from ea_model.sensor_suite import (
+    IMU_ANGULAR_VELOCITY,
+    IMU_ANGULAR_VELOCITY_COVARIANCE,
+    IMU_LINEAR_ACCELERATION,
+    IMU_LINEAR_ACCELERATION_COVARIANCE,
+)
 from ea_model.settings import InitialConditions
 from ea_model.state import (
     INPUT_DIM,
@@ -49,11 +57,11 @@ from ea_model.state import (
 )
 from ea_model.timing import StateSource
 
+from ea_controller.awareness import awareness_term, covariance_error
 from ea_controller.config import ControllerConfig, Mode, VirtualInputLaw, XdotSource
 from ea_controller.control_kernels import (
     LAW_FLATNESS,
     LAW_LQR,
-    NON_FINITE_COVARIANCE,
     OK,
     butterworth_step_into,
     controller_step_kernel,
@@ -63,8 +71,6 @@ from ea_controller.control_kernels import (
 from ea_controller.diagnostics import D_DELTA_NORM, D_DET_CORRELATION, D_EA, D_SATURATED, DIAGNOSTICS_SIZE
 from ea_controller.virtual_input import lqr_gain
 
-TWIST_NAMES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
-
 
 @lru_cache(maxsize=16)
 def constant_input_pinv(params: VehicleParams) -> np.ndarray:
@@ -72,16 +78,6 @@ def constant_input_pinv(params: VehicleParams) -> np.ndarray:
     pinv = np.linalg.pinv(acceleration_input_jacobian(hover_state(), np.zeros(INPUT_DIM), params))
     pinv.setflags(write=False)
     return pinv
-
-
-def covariance_error(code: int, row: int, column: int, covariance: np.ndarray) -> ValueError:
-    """The ValueError for an invalid covariance Σ, naming the entry and what is allowed."""
-    value = float(covariance[row, column])
-    if code == NON_FINITE_COVARIANCE:
-        return ValueError(f"covariance: entry [{row}, {column}] = {value!r} is not finite")
-    name = f" ({TWIST_NAMES[row]})" if covariance.shape == (6, 6) else ""
-    return ValueError(f"covariance: variance [{row}, {row}] = {value!r}{name} must be positive "
-                      "(a zero or negative variance has no correlation coefficient)")
 
 
 @dataclass(frozen=True)
@@ -114,10 +110,6 @@ def indi_command(x_hat: np.ndarray, u_act: np.ndarray, nu: np.ndarray, sigma_twi
                                             np.zeros(6), unsaturated, values)
     if code != OK:
         raise covariance_error(code, row, column, covariance)
-    from ea_model.dynamics import acceleration_rows
-
-    from ea_controller.awareness import awareness_term
-
     awareness = awareness_term(covariance, acceleration_rows(x_hat, u_act, params)) if ea else np.zeros(6)
     if not ea:
         values[D_DET_CORRELATION] = math.nan
@@ -196,12 +188,13 @@ class Controller:
         if self._observed:  # the actuator model over the last physics step, under the command held then
             actuator_step_into(self.u_act, self.u_cmd, self.physics_dt, self.params.packed, self.u_act)
         raw = self._raw
-        if imu is not None and imu[16] >= 0.0 and imu[28] >= 0.0:  # gyro and accelerometer provided
-            raw[0:3] = imu[25:28]
+        if (imu is not None and imu[IMU_ANGULAR_VELOCITY_COVARIANCE.start] >= 0.0
+                and imu[IMU_LINEAR_ACCELERATION_COVARIANCE.start] >= 0.0):  # gyro and accelerometer provided (REP-145)
+            raw[0:3] = imu[IMU_LINEAR_ACCELERATION]
             if self._previous_gyro_step >= 0:  # ω̇ over the time since the last gyro sample (IMU rate ≤ step rate)
-                raw[3:6] = (imu[13:16] - self._previous_gyro) / (
+                raw[3:6] = (imu[IMU_ANGULAR_VELOCITY] - self._previous_gyro) / (
                     (self._observed - self._previous_gyro_step) * self.physics_dt)
-            self._previous_gyro[:] = imu[13:16]
+            self._previous_gyro[:] = imu[IMU_ANGULAR_VELOCITY]
             self._previous_gyro_step = self._observed
         raw[6:10] = self.u_act  # missing samples hold the last raw values (zero-order hold)
         if not self._observed:  # start the filter at rest on the first sample (no start-up transient)
@@ -286,12 +279,10 @@ class Controller:
 
 def butterworth_coefficients(cutoff_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """(b, a) of the 2nd-order Butterworth low-pass at ``cutoff_hz`` sampled every ``dt`` (bilinear transform)."""
-    from scipy.signal import butter
+    from scipy.signal import butter  # scipy.signal only for xdot_source = sensor: not on every node's import
 
     nyquist = 0.5 / dt
     if not 0.0 < cutoff_hz < nyquist:
-        from ea_model.config import ConfigError
-
         raise ConfigError(f"parameter 'controller.sensor_filter_cutoff_hz' = {cutoff_hz!r}: allowed (0, "
                           f"{nyquist:g}) Hz (below the Nyquist frequency of the {1 / dt:g} Hz samples)")
     b, a = butter(2, cutoff_hz, btype="low", fs=1.0 / dt)

@@ -39,6 +39,7 @@ from functools import lru_cache
 
 import numpy as np
 from ea_model.params import VehicleParams
+from ea_model.rotations import relative_rotation_vector_into
 from ea_model.settings import InitialConditions
 from ea_model.state import (
     ERROR_DIM,
@@ -95,7 +96,7 @@ def wrapped(angle: float) -> float:
 @lru_cache(maxsize=64)
 def chi_square_gate(probability: float, dof: int) -> float:
     """χ² innovation gate chi2.ppf(probability, dof), computed once per (probability, dof)."""
-    from scipy.stats import chi2
+    from scipy.stats import chi2  # scipy.stats (~0.5 s to import) only where a gate is configured
 
     return float(chi2.ppf(probability, dof))
 
@@ -208,8 +209,6 @@ class Estimator:
                                  velocity: np.ndarray | None) -> None:
         """fuse_kernel's sequence (gyro, accelerometer, attitude, position, velocity) with the attitude innovation
         plus :meth:`unwrapped_yaw_offset`; bit for bit fuse_kernel's result when the offset is zero."""
-        from ea_model.rotations import relative_rotation_vector_into
-
         p = self.params
         none = self._no_vector
         rest = imu.copy()
@@ -282,8 +281,6 @@ class Estimator:
 
     def update_attitude(self, quaternion: np.ndarray, variance: float) -> bool:
         """AHRS attitude (w, x, y, z) on SO(3): ỹ = log(q̂* ⊙ q_meas) (body frame), H = [0 0 I 0]."""
-        from ea_model.rotations import relative_rotation_vector_into
-
         relative_rotation_vector_into(self.x[6:10], np.asarray(quaternion, dtype=float), self._residual)
         return self._update(ATTITUDE, self._residual, variance, BLOCK_ATTITUDE)
 

@@ -23,28 +23,34 @@ from collections.abc import Iterable, Mapping
 from enum import StrEnum
 from functools import cache
 from pathlib import Path
-from typing import Any, TypeVar, cast, get_type_hints
+from typing import TYPE_CHECKING, Any, TypeVar, cast, get_type_hints
 
 import yaml
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 T = TypeVar("T")
 
 WILDCARD_NODE = "/**"
 
 ParameterValue = bool | int | float | str | list[bool] | list[int] | list[float] | list[str]
-FieldSpecs = dict[str, tuple[Any, Mapping[str, Any]]]
+FieldMeta = Mapping[str, object]
+"""A field's spec metadata (description, minimum, maximum, exclusive_minimum, choices, read_only, length)."""
+FieldSpecs = dict[str, tuple[object, FieldMeta]]
+"""dotted parameter name -> (default as a plain value, spec metadata): what a node declares."""
 
 
 class ConfigError(ValueError):
     """A parameter is unknown, of the wrong type or out of range; the message says which."""
 
 
-NOT_A_PARAMETER: dict[str, Any] = {"not_a_parameter": True}
+NOT_A_PARAMETER: dict[str, object] = {"not_a_parameter": True}
 """Field metadata of a dataclass field that the schema walk skips (a label, not a ROS parameter)."""
 
 
 def spec(
-    default: Any,
+    default: T,
     description: str,
     *,
     minimum: float | None = None,
@@ -53,7 +59,7 @@ def spec(
     choices: tuple[str, ...] | None = None,
     read_only: bool = True,
     length: int | None = None,
-) -> Any:
+) -> T:
     """A dataclass field with a description and the allowed range (applied to every element).
 
     For an enum-typed field the choices are the enum's values (``choices`` is then not needed).
@@ -68,12 +74,12 @@ def spec(
         "length": length,
     }
     if isinstance(default, list | tuple):
-        value = tuple(default)
+        value = cast(T, tuple(default))
         return dataclasses.field(default_factory=lambda: value, metadata=metadata)
     return dataclasses.field(default=default, metadata=metadata)
 
 
-def section(cls: type, prefix: str) -> Any:
+def section(cls: type[T], prefix: str) -> T:
     """A nested parameter group: the dataclass ``cls`` under the dotted sub-prefix ``prefix`` (e.g. ``'lqr.'``;
     ``''`` puts its names at the level of the enclosing dataclass)."""
     if prefix and not prefix.endswith("."):
@@ -81,10 +87,21 @@ def section(cls: type, prefix: str) -> Any:
     return dataclasses.field(default_factory=cls, metadata={"nested": prefix})
 
 
-def allowed_text(meta: Mapping[str, Any]) -> str:
+def _choices(meta: FieldMeta) -> tuple[str, ...]:
+    choices = meta.get("choices")
+    return tuple(str(c) for c in choices) if isinstance(choices, tuple | list) else ()
+
+
+def _bound(meta: FieldMeta, key: str) -> float | None:
+    bound = meta.get(key)
+    return float(bound) if isinstance(bound, int | float) else None
+
+
+def allowed_text(meta: FieldMeta) -> str:
     """Human-readable allowed range of a field, for error messages and descriptors."""
-    if meta.get("choices"):
-        return "one of " + ", ".join(repr(str(c)) for c in meta["choices"])
+    choices = _choices(meta)
+    if choices:
+        return "one of " + ", ".join(repr(str(c)) for c in choices)
     lo, hi = meta.get("minimum"), meta.get("maximum")
     lo_bracket = "(" if meta.get("exclusive_minimum") else "["
     if lo is None and hi is None:
@@ -92,7 +109,7 @@ def allowed_text(meta: Mapping[str, Any]) -> str:
     return f"{lo_bracket}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
 
 
-def _check_scalar(name: str, value: Any, kind: type, meta: Mapping[str, Any], source: str) -> Any:
+def _check_scalar(name: str, value: object, kind: type, meta: FieldMeta, source: str) -> object:
     where = f"{source}: parameter '{name}'"
     if kind is bool:
         if not isinstance(value, bool):
@@ -108,7 +125,7 @@ def _check_scalar(name: str, value: Any, kind: type, meta: Mapping[str, Any], so
     if kind is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where} = {value!r}: expected a string ({allowed_text(meta)})")
-        if meta.get("choices") and value not in meta["choices"]:
+        if _choices(meta) and value not in _choices(meta):
             raise ConfigError(f"{where} = {value!r}: allowed values are {allowed_text(meta)}")
         return value
     if kind is int:
@@ -120,7 +137,9 @@ def _check_scalar(name: str, value: Any, kind: type, meta: Mapping[str, Any], so
         value = float(value)
         if not math.isfinite(value):
             raise ConfigError(f"{where} = {value!r}: expected a finite number")
-    lo, hi = meta.get("minimum"), meta.get("maximum")
+    if not isinstance(value, int | float):
+        return value
+    lo, hi = _bound(meta, "minimum"), _bound(meta, "maximum")
     below = lo is not None and (value <= lo if meta.get("exclusive_minimum") else value < lo)
     if below or (hi is not None and value > hi):
         raise ConfigError(f"{where} = {value!r} is out of range; allowed {allowed_text(meta)}")
@@ -140,7 +159,7 @@ def _hints(cls: Any) -> dict[str, Any]:
     return get_type_hints(cls)
 
 
-def field_metadata(cls: type, field_name: str) -> dict[str, Any]:
+def field_metadata(cls: type, field_name: str) -> dict[str, object]:
     """The spec metadata of ``cls.field_name``, with ``choices`` filled in from an enum type."""
     field = {f.name: f for f in dataclasses.fields(cls)}[field_name]
     meta = dict(field.metadata)
@@ -150,7 +169,7 @@ def field_metadata(cls: type, field_name: str) -> dict[str, Any]:
     return meta
 
 
-def check_value(cls: type, field_name: str, value: Any, source: str, prefix: str = "") -> Any:
+def check_value(cls: type, field_name: str, value: object, source: str, prefix: str = "") -> object:
     """Validate (and normalize) one value for ``cls.field_name``; raise ConfigError if invalid."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
     field = fields[field_name]
@@ -179,13 +198,13 @@ def _nested(field: dataclasses.Field[Any]) -> str | None:
     return prefix if isinstance(prefix, str) else None
 
 
-def from_params(cls: type[T], flat: Mapping[str, Any], prefix: str, source: str = "parameters") -> T:
+def from_params(cls: type[T], flat: Mapping[str, object], prefix: str, source: str = "parameters") -> T:
     """Build dataclass ``cls`` (and its nested sections) from flat dotted parameters under ``prefix``.
 
     Parameters absent from ``flat`` keep their defaults; names under ``prefix`` that ``cls`` does
     not know are not checked here (see :func:`check_known`).
     """
-    values: dict[str, Any] = {}
+    values: dict[str, object] = {}
     hints = _hints(cast(Any, cls))
     for field in dataclasses.fields(cls):  # type: ignore[arg-type]
         if not _is_parameter(field):
@@ -200,7 +219,7 @@ def from_params(cls: type[T], flat: Mapping[str, Any], prefix: str, source: str 
     return cls(**values)
 
 
-def _plain(value: Any) -> Any:
+def _plain(value: object) -> object:
     if isinstance(value, StrEnum):
         return value.value
     if isinstance(value, tuple | list):
@@ -208,9 +227,9 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def to_params(obj: Any, prefix: str) -> dict[str, Any]:
+def to_params(obj: DataclassInstance, prefix: str) -> dict[str, object]:
     """Flatten a parameter dataclass (and its sections) into dotted ROS parameter names and plain values."""
-    out: dict[str, Any] = {}
+    out: dict[str, object] = {}
     for field in dataclasses.fields(obj):
         if not _is_parameter(field):
             continue
@@ -268,9 +287,9 @@ def check_known(flat: Iterable[str], known: Iterable[str], source: str) -> None:
                       f"{' in ' + repr(section_prefix) if siblings else ''}: {', '.join(listing)}")
 
 
-def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten(tree: Mapping[str, object], prefix: str = "") -> dict[str, object]:
     """Flatten nested maps into dotted names, as ROS 2 does for params files."""
-    out: dict[str, Any] = {}
+    out: dict[str, object] = {}
     for key, value in tree.items():
         name = f"{prefix}{key}"
         if isinstance(value, Mapping):
@@ -280,9 +299,9 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+def nest(flat: Mapping[str, object]) -> dict[str, object]:
     """Dotted names back into nested maps (the inverse of :func:`flatten`)."""
-    tree: dict[str, Any] = {}
+    tree: dict[str, Any] = {}  # nested maps of any depth
     for name, value in flat.items():
         node = tree
         *parents, leaf = name.split(".")
@@ -292,7 +311,7 @@ def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
     return tree
 
 
-def load_params_file(path: str | Path) -> dict[str, Any]:
+def load_params_file(path: str | Path) -> dict[str, object]:
     """Read a ROS 2 params file into flat dotted names (its one ``/**`` section; see :func:`params_from_document`)."""
     path = Path(path)
     if not path.is_file():
@@ -304,7 +323,7 @@ def load_params_file(path: str | Path) -> dict[str, Any]:
     return params_from_document(document, str(path))
 
 
-def params_from_document(document: Any, source: str) -> dict[str, Any]:
+def params_from_document(document: object, source: str) -> dict[str, object]:
     """The flat parameters of an already parsed params-file document: its ``/**: ros__parameters:`` section.
 
     Any other section is refused, never skipped: in ROS a node-named section (``ea_controller:``) applies
@@ -336,9 +355,9 @@ def params_from_document(document: Any, source: str) -> dict[str, Any]:
     return flatten(parameters)
 
 
-def coerce_to_specs(flat: Mapping[str, Any], specs: FieldSpecs) -> dict[str, Any]:
+def coerce_to_specs(flat: Mapping[str, object], specs: FieldSpecs) -> dict[str, object]:
     """Values as rclpy accepts them for the declared types: 5 → 5.0 for a float parameter, tuples as lists."""
-    out: dict[str, Any] = {}
+    out: dict[str, object] = {}
     for name, value in flat.items():
         default = specs[name][0] if name in specs else None
         if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):

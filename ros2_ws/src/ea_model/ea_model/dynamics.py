@@ -24,6 +24,7 @@ from ea_model.params import (
     P_INERTIA,
     P_INERTIA_INV,
     P_MASS,
+    DampingLaw,
     VehicleParams,
 )
 from ea_model.state import STATE_DIM
@@ -148,8 +149,6 @@ def aero_force_jacobian(body_velocity: np.ndarray, params: VehicleParams) -> np.
 
 def aero_moment(body_rates: np.ndarray, params: VehicleParams, body_velocity: np.ndarray | None = None) -> np.ndarray:
     """Rotational damping tau_aero^B = -D_omega omega^B (× |v^B| with rotational_damping_law = speed_scaled)."""
-    from ea_model.params import DampingLaw
-
     scale = 1.0
     if params.rotational_damping_law == DampingLaw.SPEED_SCALED:
         scale = float(np.linalg.norm(np.zeros(3) if body_velocity is None else body_velocity))

@@ -25,6 +25,7 @@ from ea_model.randomness import NormalBlocks
 from ea_model.rotations import quat_exp_into
 from ea_model.sensor_schedule import SensorSchedule
 from ea_model.sensor_suite import IMU_SIZE, NOT_PROVIDED, POSE_SIZE, TWIST_SIZE, Sensor, SensorsConfig
+from ea_model.timing import steps_per_sample
 
 UNKNOWN_VARIANCE = 1.0e12
 """Variance written for a quantity a message carries but the sensor does not measure (the fix's orientation,
@@ -154,7 +155,7 @@ class SensorSuite:
         self._outlier_stream = NormalBlocks(seed, "fault.position_outlier")  # drawn only inside outlier windows
         self.gyro_bias = np.zeros(3)
         self.accel_bias = np.zeros(3)
-        imu_dt = round(1.0 / (imu.rate_hz * schedule.dt)) * schedule.dt
+        imu_dt = steps_per_sample(imu.rate_hz, schedule.dt, "sensors.imu.rate_hz") * schedule.dt
         self._gyro_walk = imu.gyro_bias_walk * math.sqrt(imu_dt)
         self._accel_walk = imu.accel_bias_walk * math.sqrt(imu_dt)
         self._zeros = np.zeros(3)

@@ -11,7 +11,7 @@ wrench the rotors deliver at t_k), refreshed by :meth:`sense`.
 from __future__ import annotations
 
 import numpy as np
-from ea_model.mixer import WRENCH_SIZE, WRENCH_THRUST
+from ea_model.mixer import WRENCH_SIZE, WRENCH_THRUST, WRENCH_TORQUE
 from ea_model.params import VehicleParams
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_schedule import SensorSchedule, sensor_schedule
@@ -53,7 +53,7 @@ class Simulator:
         plant = self.plant
         state_to_odometry_into(plant.x, self.truth)
         self.applied_wrench[WRENCH_THRUST] = plant.u_act[0]
-        self.applied_wrench[3:6] = plant.u_act[1:4]
+        self.applied_wrench[WRENCH_TORQUE] = plant.u_act[1:4]
         return self.sensors.sample(k, plant.x, plant.u_act, plant.packed)
 
     def stop_reason(self, k: int, estimate_position: np.ndarray, reference_position: np.ndarray) -> str:
