@@ -2,7 +2,8 @@
 
 Standard library only, since it runs under whatever python3 started the script. Also exports the
 environment every process of this project needs (see scripts/env.sh): DDS on loopback only
-(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), message definitions found through AMENT_PREFIX_PATH.
+(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), message definitions found through AMENT_PREFIX_PATH, bytecode
+cached outside the source tree (PYTHONPYCACHEPREFIX).
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ def ensure_environment() -> None:
     os.environ["RMW_IMPLEMENTATION"] = "rmw_fastrtps_cpp"
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("ROS_DOMAIN_ID", "42")
+    if not os.environ.get("PYTHONDONTWRITEBYTECODE") and not os.environ.get("PYTHONPYCACHEPREFIX"):
+        # bytecode outside the source tree (as scripts/env.sh sets it), for this process too and its children
+        os.environ["PYTHONPYCACHEPREFIX"] = str(VENV / "var" / "cache" / "pycache")
+        sys.pycache_prefix = os.environ["PYTHONPYCACHEPREFIX"]
     if Path(sys.prefix).resolve() != VENV.resolve():
         python = str(VENV / "bin" / "python")
         os.execv(python, [python, *sys.argv])

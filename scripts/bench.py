@@ -11,13 +11,22 @@
   run, alternately.
 * scoring: seconds to score a 20 s graph bag and a 20 s core record.
 * main command: wall seconds of the README's main command (``./scripts/run.py --mode ea --period 20
-  --cycles 1``: a 20 s graph flight, scored), after set-up, as a subprocess.
+  --cycles 1``: a 20 s graph flight, scored), after set-up, as a subprocess; with its start-up (below).
+* start-up (``--startup-repeats N``, default 3): short flights (``run.py --duration 0.2 --no-score``) whose
+  processes are traced (:data:`STARTUP_TRACER`): seconds from launching the nodes to simulation step 0 (and to
+  step 1, the first closed loop), per node — python start, imports, node build (of which loading the compiled
+  kernels and the /parameter_events wait), CPU seconds until ready — and the critical path: the node ready last,
+  then DDS discovery until the sim's subscriber gate passed, then the gate to step 0. Medians and every total.
 * real time (``--real-time-s S``): real-time flights of S simulated seconds at the default (paper's) rates and
   at the lighter setting (:data:`REAL_TIME_SETTINGS`), and the README's live switch (12 s, baseline → EA at
   7 s): late and skipped control steps, command latency p99 and largest, tracking RMSE against the lockstep
   flight of the same seed, the machine's load before each.
 * bag writing/reading and the Foxglove bridge's cost to a publisher (``bench_extra.py``).
 * the machine's load average before and after.
+
+``--only NAMES`` runs a subset, e.g. the start-up figures alone (1-2 minutes; domains DOMAIN+20 and +25):
+
+  ./scripts/bench.py --only startup,main_command --startup-repeats 5 --domain-id 30
 """
 
 from __future__ import annotations
@@ -160,7 +169,8 @@ def graph_figures(preset: str, mode: str, duration_s: float, repeats: int, domai
 
 
 def scoring_figures(preset: str, domain_id: int) -> dict:
-    """Seconds to score a 20 s core record and a 20 s graph bag (flown here once each)."""
+    """Seconds to score a 20 s core record and a 20 s graph bag (flown here once each): in this process, and
+    ``./scripts/score.py`` as a whole process (median of 3)."""
     from ea_analysis.scoring import score_recording
     from ea_bringup.flight import fly
     from ea_flight.flight_config import flight_config
@@ -175,24 +185,333 @@ def scoring_figures(preset: str, domain_id: int) -> dict:
             start = time.perf_counter()
             score_recording(result.recording)
             figures[f"score_{backend}_20s_s"] = round(time.perf_counter() - start, 3)
+            # What a user runs: ./scripts/score.py as a whole process (interpreter start, imports, read, score).
+            command = [str(Path(__file__).resolve().parent / "score.py"), str(result.recording)]
+            walls = []
+            for _ in range(3):
+                start = time.perf_counter()
+                subprocess.run(command, check=True, capture_output=True, timeout=120)
+                walls.append(time.perf_counter() - start)
+            figures[f"score_py_{backend}_20s_process_s"] = round(statistics.median(walls), 3)
         return figures
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
 
 def main_command_figures(domain_id: int) -> dict:
-    """Wall seconds of the README's main command (set-up done), run as a user runs it."""
+    """Wall seconds of the README's main command (set-up done), run as a user runs it, with its start-up
+    (launching the nodes to step 0, :func:`startup_breakdown`) from the start-up tracer."""
+    from ea_bringup.warmup import ensure_warm
+
+    ensure_warm()
     out = Path(tempfile.mkdtemp(prefix="ea_bench_main_"))
     command = [str(Path(__file__).resolve().parent / "run.py"), "--mode", "ea", "--period", "20", "--cycles", "1",
                "--quiet", "--out", str(out / "run"), "--domain-id", str(domain_id)]
     try:
-        start = time.perf_counter()
-        done = subprocess.run(command, capture_output=True, text=True)
-        wall = time.perf_counter() - start
+        load_before = load()
+        done, wall, startup = traced_run(command, out)
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    return {"command": "./scripts/run.py --mode ea --period 20 --cycles 1", "exit_code": done.returncode,
-            "wall_s": round(wall, 2), "wall_over_simulated": round(wall / 20.0, 3)}
+    figures = {"command": "./scripts/run.py --mode ea --period 20 --cycles 1", "exit_code": done.returncode,
+               "wall_s": round(wall, 2), "wall_over_simulated": round(wall / 20.0, 3), "load_before": load_before}
+    if done.returncode != 0:
+        figures["stderr_tail"] = done.stderr[-600:]
+    if "error" not in startup:
+        figures["launch_to_step0_s"] = startup["launch_to_step0_s"]
+        figures["run_py_start_to_launch_s"] = startup.get("run_py_start_to_launch_s")
+        figures["startup"] = startup
+    return figures
+
+
+#: The start-up tracer (bench only): a ``sitecustomize`` first on the PYTHONPATH of a run.py subprocess, so that every
+#: Python process of that run (run.py and each node it starts) appends timestamped events to
+#: ``$EA_STARTUP_TRACE_DIR/<pid>.jsonl``: ``time.monotonic()`` (one clock for all processes of the machine) and the
+#: process's CPU time. It wraps public entry points only (subprocess.Popen, rclpy.init, rclpy Node construction and
+#: create_publisher/create_subscription, Publisher.publish of /clock, numba's Dispatcher.compile — a cached kernel is
+#: loaded there) and, where they exist, the graph's gates in ea_ros.node_support; it changes nothing a node does.
+STARTUP_TRACER = r"""
+import functools, importlib.abc, json, os, sys, time
+
+_DIR = os.environ.get("EA_STARTUP_TRACE_DIR")
+
+
+def _event(kind, **fields):
+    record = {"t": time.monotonic(), "c": time.process_time(), "e": kind, **fields}
+    try:
+        with open(os.path.join(_DIR, f"{os.getpid()}.jsonl"), "a") as out:
+            out.write(json.dumps(record) + "\n")
+    except OSError:
+        pass
+
+
+def _module_of(argv):
+    argv = [str(a) for a in argv]
+    return argv[argv.index("-m") + 1] if "-m" in argv[:-1] else (os.path.basename(argv[1]) if len(argv) > 1 else "")
+
+
+_state = {"depth": 0, "clock": 0}
+
+
+def _wrap(owner, name, before=None, after=None):
+    original = getattr(owner, name, None)
+    if original is None or getattr(original, "_ea_traced", False):
+        return
+
+    @functools.wraps(original)
+    def traced(*args, **kwargs):
+        if before:
+            before(args, kwargs)
+        result = original(*args, **kwargs)
+        if after:
+            after(args, kwargs, result)
+        return result
+
+    traced._ea_traced = True
+    setattr(owner, name, traced)
+
+
+def _patch(name, module):
+    if name == "subprocess":
+        def spawned(args, kwargs, _result):
+            command = args[1] if len(args) > 1 else kwargs.get("args")
+            if isinstance(command, (list, tuple)):
+                _event("spawn", pid=args[0].pid, module=_module_of(command), t_before=_state.pop("spawn_t", None))
+
+        _wrap(module.Popen, "__init__", lambda a, k: _state.__setitem__("spawn_t", time.monotonic()), spawned)
+    elif name == "rclpy":
+        _wrap(module, "init", lambda a, k: _event("rclpy_init"))
+    elif name == "rclpy.node":
+        node = module.Node
+        _wrap(node, "__init__", lambda a, k: _event("node", name=str(a[1]) if len(a) > 1 else ""))
+        for method in ("create_publisher", "create_subscription"):
+            _wrap(node, method, after=lambda a, k, r: _event("entity"))
+    elif name == "rclpy.publisher":
+        def published(args, _kwargs):
+            if _state["clock"] < 2 and str(getattr(args[0], "topic_name", "")).endswith("/clock"):
+                _event("clock", n=_state["clock"])
+                _state["clock"] += 1
+
+        _wrap(module.Publisher, "publish", published)
+    elif name == "numba.core.dispatcher":
+        dispatcher = module.Dispatcher
+        original = dispatcher.compile
+
+        @functools.wraps(original)
+        def compile(self, sig):
+            outer = _state["depth"] == 0
+            _state["depth"] += 1
+            start, cpu = time.monotonic(), time.process_time()
+            try:
+                return original(self, sig)
+            finally:
+                _state["depth"] -= 1
+                if outer:
+                    _event("kernel", name=getattr(self, "__name__", "?"), s=time.monotonic() - start,
+                           cpu=time.process_time() - cpu)
+
+        dispatcher.compile = compile
+    elif name == "ea_ros.node_support":
+        flight_node = getattr(module, "FlightNode", None)
+        if flight_node is not None:
+            _wrap(flight_node, "wait_for_subscribers", lambda a, k: _event("gate"), lambda a, k, r: _event("gate_done"))
+        _wrap(module, "wait_for_parameter_event_subscribers", lambda a, k: _event("pe_gate"),
+              lambda a, k, r: _event("pe_gate_done"))
+
+
+class _Finder(importlib.abc.MetaPathFinder):
+    NAMES = {"subprocess", "rclpy", "rclpy.node", "rclpy.publisher", "numba.core.dispatcher", "ea_ros.node_support"}
+
+    def find_spec(self, fullname, path, target=None):
+        if fullname not in self.NAMES:
+            return None
+        for finder in sys.meta_path:
+            if finder is self or not hasattr(finder, "find_spec"):
+                continue
+            spec = finder.find_spec(fullname, path, target)
+            if spec is not None and spec.loader is not None and hasattr(spec.loader, "exec_module"):
+                execute = spec.loader.exec_module
+
+                def exec_module(module, execute=execute, fullname=fullname):
+                    execute(module)
+                    _patch(fullname, module)
+
+                spec.loader.exec_module = exec_module
+                return spec
+            if spec is not None:
+                return spec
+        return None
+
+
+if _DIR:
+    _event("start", module=_module_of(sys.orig_argv if hasattr(sys, "orig_argv") else sys.argv))
+    if "subprocess" in sys.modules:
+        _patch("subprocess", sys.modules["subprocess"])
+    sys.meta_path.insert(0, _Finder())
+    import atexit
+
+    atexit.register(lambda: _event("exit"))
+"""
+
+#: The node modules a flight starts (ea_bringup.graph.NODE_MODULES), by the short name the figures use.
+STARTUP_NODES = {"ea_sim.sim_node": "sim", "ea_estimator.estimator_node": "estimator",
+                 "ea_reference.reference_node": "reference", "ea_controller.controller_node": "controller",
+                 "ea_bringup.recorder_node": "recorder"}
+
+
+def _read_trace(trace_dir: Path) -> dict[int, list[dict]]:
+    events: dict[int, list[dict]] = {}
+    for path in trace_dir.glob("*.jsonl"):
+        rows = []
+        for line in path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+        events[int(path.stem)] = rows
+    return events
+
+
+def startup_breakdown(trace_dir: Path) -> dict:
+    """The start-up of one traced run.py (see :data:`STARTUP_TRACER`): seconds from launching the nodes to step 0
+    (the sim's first /clock) and to step 1 (the first closed loop: its first command was in), per node (python
+    start, imports, node build — of which loading the compiled kernels and waiting for /parameter_events — until
+    its last publisher or subscription exists, i.e. ready to be matched; CPU seconds until then), and the critical
+    path: the node ready last, then discovery (until the sim's subscriber gate passed) and the rest of the gate."""
+    events = _read_trace(trace_dir)
+    spawns = {e["pid"]: e for rows in events.values() for e in rows if e["e"] == "spawn"}
+    parent = next((rows for rows in events.values()  # run.py: the process that started the nodes
+                   if any(e["e"] == "spawn" and e["module"] in STARTUP_NODES for e in rows)), [])
+    nodes = {STARTUP_NODES[s["module"]]: pid for pid, s in spawns.items() if s["module"] in STARTUP_NODES}
+    if "sim" not in nodes:
+        return {"error": "no traced sim process"}
+    launch = min(spawns[pid]["t_before"] or spawns[pid]["t"] for pid in nodes.values())
+
+    def first(rows: list[dict], kind: str) -> dict | None:
+        return next((e for e in rows if e["e"] == kind), None)
+
+    sim_rows = events.get(nodes["sim"], [])
+    clocks = [e for e in sim_rows if e["e"] == "clock"]
+    if not clocks:
+        return {"error": "the sim published no /clock"}
+    step0 = clocks[0]["t"]
+    figures: dict = {"launch_to_step0_s": round(step0 - launch, 3),
+                     "launch_to_step1_s": round(clocks[1]["t"] - launch, 3) if len(clocks) > 1 else None}
+    start = first(parent, "start")
+    if start is not None:
+        figures["run_py_start_to_launch_s"] = round(launch - start["t"], 3)
+        figures["run_py_cpu_to_launch_s"] = round(
+            max((e["c"] for e in parent if e["t"] <= launch), default=0.0) - start["c"], 3)
+    per_node: dict[str, dict] = {}
+    for name, pid in sorted(nodes.items()):
+        rows = events.get(pid, [])
+        begin, init = first(rows, "start"), first(rows, "rclpy_init")
+        entities = [e for e in rows if e["e"] == "entity" and e["t"] <= step0]
+        if begin is None or init is None or not entities:
+            per_node[name] = {"error": "incomplete trace"}
+            continue
+        ready = entities[-1]
+        kernels_before = [e for e in rows if e["e"] == "kernel" and e["t"] <= step0]
+        kernels_after = [e for e in rows if e["e"] == "kernel" and step0 < e["t"] <= (clocks[-1]["t"])]
+        pe_gate, pe_done = first(rows, "pe_gate"), first(rows, "pe_gate_done")
+        spawn = spawns[pid]
+        per_node[name] = {
+            "launched_at_s": round((spawn["t_before"] or spawn["t"]) - launch, 3),
+            "python_start_s": round(begin["t"] - (spawn["t_before"] or spawn["t"]), 3),
+            "imports_s": round(init["t"] - begin["t"], 3), "imports_cpu_s": round(init["c"] - begin["c"], 3),
+            "build_s": round(ready["t"] - init["t"], 3), "build_cpu_s": round(ready["c"] - init["c"], 3),
+            "kernel_loading_s": round(sum(e["s"] for e in kernels_before), 3),
+            "kernel_loading_cpu_s": round(sum(e["cpu"] for e in kernels_before), 3),
+            "kernels_loaded": len(kernels_before),
+            "kernel_loading_after_step0_s": round(sum(e["s"] for e in kernels_after), 3),
+            "parameter_events_wait_s": round(pe_done["t"] - pe_gate["t"], 3) if pe_gate and pe_done else None,
+            "ready_at_s": round(ready["t"] - launch, 3), "cpu_at_ready_s": round(ready["c"], 3),
+        }
+    complete = {n: f for n, f in per_node.items() if "error" not in f}
+    figures["nodes"] = per_node
+    if complete:
+        last = max(complete, key=lambda n: complete[n]["ready_at_s"])
+        node = complete[last]
+        gate = first(sim_rows, "gate")
+        gate_done = first(sim_rows, "gate_done")
+        passed = gate_done["t"] if gate_done is not None and gate_done["t"] <= step0 else step0
+        figures["critical_path"] = {
+            "last_ready_node": last,
+            "launched_at_s": node["launched_at_s"], "python_start_s": node["python_start_s"],
+            "imports_s": node["imports_s"],
+            "kernel_loading_s": node["kernel_loading_s"],
+            "parameter_events_wait_s": node["parameter_events_wait_s"] or 0.0,
+            "build_other_s": round(
+                node["build_s"] - node["kernel_loading_s"] - (node["parameter_events_wait_s"] or 0.0), 3),
+            "discovery_s": round(passed - launch - node["ready_at_s"], 3),
+            "after_gate_s": round(step0 - passed, 3),
+        }
+        sim_ready = complete.get("sim", {}).get("ready_at_s")
+        figures["sim_subscriber_gate_s"] = (round(passed - (gate["t"] if gate else launch + sim_ready), 3)
+                                            if sim_ready is not None else None)
+        figures["cpu_s_all_nodes_at_ready"] = round(sum(f["cpu_at_ready_s"] for f in complete.values()), 3)
+    return figures
+
+
+def traced_run(command: list[str], trace_root: Path) -> tuple[subprocess.CompletedProcess[str], float, dict]:
+    """Run ``command`` (a run.py invocation) with the start-up tracer; (result, wall seconds, breakdown)."""
+    trace_dir = trace_root / f"trace_{len(list(trace_root.glob('trace_*')))}"
+    trace_dir.mkdir(parents=True)
+    site = trace_root / "site"
+    site.mkdir(exist_ok=True)
+    (site / "sitecustomize.py").write_text(STARTUP_TRACER)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(site), env.get("PYTHONPATH")]))
+    env["EA_STARTUP_TRACE_DIR"] = str(trace_dir)
+    start = time.perf_counter()
+    done = subprocess.run(command, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - start
+    return done, wall, startup_breakdown(trace_dir)
+
+
+def _median_figures(runs: list[dict]) -> dict:
+    """Per-key medians of the numeric leaves of ``runs`` (same structure)."""
+    out: dict = {}
+    for key in runs[0]:
+        values = [r.get(key) for r in runs]
+        if all(isinstance(v, dict) for v in values):
+            out[key] = _median_figures(values)  # type: ignore[arg-type]
+        elif all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+            out[key] = round(statistics.median(v for v in values if v is not None), 3)
+        else:
+            out[key] = values[0]
+    return out
+
+
+def startup_figures(repeats: int, domain_id: int, duration_s: float = 0.2) -> dict:
+    """Start-up of the graph, run as a user runs it (``run.py --duration D --no-score``), ``repeats`` times: from
+    launching the nodes to step 0 and its breakdown (:func:`startup_breakdown`), medians and every run's total."""
+    from ea_bringup.warmup import ensure_warm
+
+    ensure_warm()  # a cold kernel cache is a one-off minute, not start-up
+    root = Path(tempfile.mkdtemp(prefix="ea_bench_startup_"))
+    runs, totals, loads, failures = [], [], [], []
+    try:
+        for repeat in range(repeats):
+            loads.append(load())
+            command = [RUN_PY, "--duration", f"{duration_s:g}", "--no-score", "--quiet", "--out",
+                       str(root / f"run{repeat}"), "--domain-id", str(domain_id)]
+            done, wall, figures = traced_run(command, root)
+            if done.returncode != 0 or "error" in figures:
+                failures.append({"exit_code": done.returncode, "trace": figures.get("error", "complete"),
+                                 "stderr_tail": done.stderr[-300:]})
+                continue
+            figures["run_py_wall_s"] = round(wall, 3)
+            runs.append(figures)
+            totals.append(figures["launch_to_step0_s"])
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    result: dict = {"command": f"./scripts/run.py --duration {duration_s:g} --no-score --quiet", "flights": repeats,
+                    "launch_to_step0_s_each": totals, "load_before_each": loads}
+    if failures:
+        result["failures"] = failures
+    if runs:
+        result["median"] = _median_figures(runs)
+    return result
 
 
 #: Real-time settings bench.py flies: the paper's rates (the default: physics, IMU, attitude, estimation and control
@@ -316,13 +635,36 @@ def speed_table(result: dict, command: str) -> str:
         rows.append((f"`{rt['command']}`", goal, text))
     scoring = result.get("scoring")
     if scoring:
-        rows.append(("score a 20 s recording", "≤ 2 s", f"**{scoring['score_graph_20s_s']} s** (graph bag), "
+        rows.append(("score a 20 s recording (in process)", "—", f"{scoring['score_graph_20s_s']} s (graph bag), "
                      f"{scoring['score_core_20s_s']} s (core record)"))
+        rows.append(("`./scripts/score.py` on a 20 s recording, whole process", "≤ 1 s",
+                     f"**{scoring['score_py_graph_20s_process_s']} s** (graph bag), "
+                     f"{scoring['score_py_core_20s_process_s']} s (core record)"))
     main_command = result.get("main_command")
     if main_command:
+        step0 = main_command.get("launch_to_step0_s")
         rows.append((f"README main command `{main_command['command']}` after set-up (20 s flight, scored)", "≤ 45 s",
                      f"**{main_command['wall_s']:.1f} s** (exit {main_command['exit_code']}; "
-                     f"{main_command['wall_over_simulated']} s wall per simulated s)"))
+                     f"{main_command['wall_over_simulated']} s wall per simulated s"
+                     + (f"; run.py start → nodes launched {main_command['run_py_start_to_launch_s']:.2f} s, "
+                        f"launched → step 0 {step0:.2f} s" if step0 is not None else "")
+                     + f"; load before {load_text(main_command.get('load_before'))})"))
+    startup = result.get("startup")
+    if startup and startup.get("median"):
+        median = startup["median"]
+        path = median.get("critical_path", {})
+        each = ", ".join(f"{v:.2f}" for v in startup["launch_to_step0_s_each"])
+        rows.append(("start-up: launching the nodes → simulation step 0 (`run.py --duration 0.2`, median of "
+                     f"{len(startup['launch_to_step0_s_each'])})", "≤ 3 s",
+                     f"**{median['launch_to_step0_s']:.2f} s** ({each}; step 1 at "
+                     f"{median.get('launch_to_step1_s') or float('nan'):.2f} s); last node up: "
+                     f"{path.get('last_ready_node')} — python {path.get('python_start_s', 0):.2f} s, imports "
+                     f"{path.get('imports_s', 0):.2f} s, kernel loading {path.get('kernel_loading_s', 0):.2f} s, "
+                     f"/parameter_events wait {path.get('parameter_events_wait_s', 0):.2f} s, rest of its build "
+                     f"{path.get('build_other_s', 0):.2f} s; then discovery {path.get('discovery_s', 0):.2f} s and "
+                     f"{path.get('after_gate_s', 0):.2f} s from the sim's gate to step 0; CPU of the five nodes "
+                     f"until ready {median.get('cpu_s_all_nodes_at_ready', 0):.2f} s; load before "
+                     + "; ".join(load_text(v) for v in startup["load_before_each"])))
     lines = [stamp(command), "",
              f"Machine: {result['cpus']} CPUs ({result['machine']}), Python {result['python']}, "
              f"numpy {result['numpy']}; "
@@ -330,6 +672,10 @@ def speed_table(result: dict, command: str) -> str:
              f"{load_text(result.get('load_after'))}.", ""]
     lines += ["| figure | goal | this run |", "|---|---|---|", *(f"| {a} | {b} | {c} |" for a, b, c in rows)]
     return "\n".join(lines) + "\n"
+
+
+#: The figures --only selects from (each still subject to its own flag: --graph-repeats 0, --no-scoring, ...).
+FIGURES = ("core", "graph", "scoring", "main_command", "startup", "real_time", "extra")
 
 
 def main(argv: list[str]) -> int:
@@ -343,6 +689,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--graph-duration", type=float, default=5.0, help="simulated seconds per graph flight")
     parser.add_argument("--no-scoring", action="store_true", help="skip the scoring figures")
     parser.add_argument("--no-main-command", action="store_true", help="skip timing the README's main command")
+    parser.add_argument("--startup-repeats", type=int, default=3, metavar="N",
+                        help="short flights whose start-up (launching the nodes to step 0) is traced (0 = skip)")
+    parser.add_argument("--only", default=None, metavar="NAMES",
+                        help=f"comma list: run only these figures ({', '.join(FIGURES)}); the other flags still apply")
     parser.add_argument("--real-time-s", type=float, default=0.0, metavar="S",
                         help="also fly S simulated seconds in real time at the default rates and at the light "
                              "setting, and the 12 s live switch (0 = skip)")
@@ -351,30 +701,37 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--markdown", default=None, metavar="PATH",
                         help="also write the figures as a Markdown table (stamped with command and revision)")
     args = parser.parse_args(argv)
+    only = set(FIGURES) if args.only is None else {n.strip() for n in args.only.split(",") if n.strip()}
+    unknown = sorted(only - set(FIGURES))
+    if unknown:
+        parser.error(f"--only: unknown figure(s) {', '.join(unknown)}; known: {', '.join(FIGURES)}")
 
     import numpy as np
 
     result: dict = {"load_before": load(), "cpus": os.cpu_count(), "python": platform.python_version(),
                     "numpy": np.__version__, "machine": platform.machine(), "preset": args.preset, "mode": args.mode}
-    core = core_figures(args.preset, args.mode, args.steps)
-    result["core"] = core
-    if args.rotorpy_python:
-        rotorpy = rotorpy_figure(args.rotorpy_python, min(args.steps, 5000))
-        if rotorpy is not None:
-            result["rotorpy_steps_per_s"] = round(rotorpy, 1)
-            result["core_over_rotorpy"] = round(core["steps_per_s"] / rotorpy, 1)
-    if args.graph_repeats > 0:
+    if "core" in only:
+        core = core_figures(args.preset, args.mode, args.steps)
+        result["core"] = core
+        if args.rotorpy_python:
+            rotorpy = rotorpy_figure(args.rotorpy_python, min(args.steps, 5000))
+            if rotorpy is not None:
+                result["rotorpy_steps_per_s"] = round(rotorpy, 1)
+                result["core_over_rotorpy"] = round(core["steps_per_s"] / rotorpy, 1)
+    if args.graph_repeats > 0 and "graph" in only:
         result["graph"] = graph_figures(args.preset, args.mode, args.graph_duration, args.graph_repeats,
                                         args.domain_id)
-    if not args.no_scoring:
+    if not args.no_scoring and "scoring" in only:
         result["scoring"] = scoring_figures(args.preset, args.domain_id + 10)
-    if not args.no_main_command:
+    if not args.no_main_command and "main_command" in only:
         result["main_command"] = main_command_figures(args.domain_id + 20)
-    if args.real_time_s > 0:
+    if args.startup_repeats > 0 and "startup" in only:
+        result["startup"] = startup_figures(args.startup_repeats, args.domain_id + 25)
+    if args.real_time_s > 0 and "real_time" in only:
         result["real_time_default"] = real_time_figures("default", args.real_time_s, args.domain_id + 30)
         result["real_time_light"] = real_time_figures("light", args.real_time_s, args.domain_id + 31)
         result["real_time_switch"] = real_time_figures("default", 12.0, args.domain_id + 32, switch_at_s=7.0)
-    if not args.no_extra:
+    if not args.no_extra and "extra" in only:
         from bench_extra import extra_figures
 
         result["extra"] = extra_figures(args.domain_id + 40)

@@ -7,5 +7,8 @@ export AMENT_PREFIX_PATH="$VIRTUAL_ENV"
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-42}"
-export PYTHONDONTWRITEBYTECODE=1
+# Bytecode is cached outside the source tree (which stays free of __pycache__), so that no process recompiles
+# the workspace's sources at each start (~0.06 s of CPU per node process, five per flight).
+unset PYTHONDONTWRITEBYTECODE
+export PYTHONPYCACHEPREFIX="$_ea_root/.venv/var/cache/pycache"
 unset _ea_root

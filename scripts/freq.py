@@ -18,6 +18,9 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import shlex  # noqa: E402
 
+from ea_analysis.frequency import DEFAULT_TURN_RATE  # noqa: E402
+from ea_analysis.frequency_page import write_frequency_page  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -36,9 +39,6 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str]) -> int:
     """Write the page (ea_analysis.frequency_page.write_frequency_page); optionally print its table as JSON."""
     args = parse_args(argv)
-    from ea_analysis.frequency import DEFAULT_TURN_RATE
-    from ea_analysis.frequency_page import write_frequency_page
-
     command = "./scripts/freq.py" + (" " + shlex.join(argv) if argv else "")
     result = write_frequency_page(
         args.out, command, presets=args.presets.split(","), laws=args.laws.split(","),

@@ -22,12 +22,13 @@ from _env import ensure_environment
 
 ensure_environment()
 
+from ea_analysis.layout_table import layout_table, readme_table, replace_readme_table  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv: list[str]) -> int:
-    from ea_analysis.layout_table import layout_table, readme_table, replace_readme_table
-
+    """Print, check or write the layout table (see the module docstring); the exit code."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     action = parser.add_mutually_exclusive_group()
     action.add_argument("--check", type=Path, metavar="README", help="compare with the table in this file")

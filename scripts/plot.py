@@ -20,6 +20,10 @@ from _env import ensure_environment
 
 ensure_environment()
 
+from ea_analysis.plotting import plot_recordings  # noqa: E402
+from ea_analysis.recording import RecordingError  # noqa: E402
+from ea_model.config import ConfigError  # noqa: E402
+
 
 def main(argv: list[str]) -> int:
     """Draw the figures (ea_analysis.plotting.plot_recordings); exit 2 when a path is not a usable recording."""
@@ -27,11 +31,6 @@ def main(argv: list[str]) -> int:
     parser.add_argument("recordings", nargs="+", type=Path, help="run directories, bag directories or record files")
     parser.add_argument("--out", type=Path, default=None, help="output directory (default: <first run>/figures)")
     args = parser.parse_args(argv)
-
-    from ea_analysis.plotting import plot_recordings
-    from ea_analysis.recording import RecordingError
-    from ea_model.config import ConfigError
-
     try:
         pngs = plot_recordings(args.recordings, args.out)
     except (RecordingError, ConfigError) as err:

@@ -23,7 +23,7 @@ import os
 import signal
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from ea_bringup.flight import FlightResult
@@ -254,11 +254,12 @@ def report(args: argparse.Namespace, result: FlightResult, duration: float) -> i
         print(json.dumps({"recording": str(recording), "wall_s": round(result.wall_s, 2),
                           "message_counts": counts}, indent=2))
         return 0
+    score: dict[str, Any]  # the ScoreRow and this run's wall time
     if recording is not None:
-        score = score_recording(recording)
+        score = dict(score_recording(recording))
     else:
         assert result.record is not None
-        score = score_record(result.record)
+        score = dict(score_record(result.record))
     wall = result.wall_s
     score["wall_s"] = round(wall, 2)
     score["real_time_factor"] = round(duration / wall, 3) if wall > 0 else None

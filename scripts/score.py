@@ -13,16 +13,27 @@ Example:  ./scripts/score.py runs/baseline runs/ea --skip 2
 from __future__ import annotations
 
 import argparse
+import gc
+import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _env import ensure_environment
 
 ensure_environment()
 
+if TYPE_CHECKING:
+    from ea_analysis.scoring import ScoreRow
+
+#: The score fields the table shows (each a float or None).
+ColumnKey = Literal["est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_yaw_rmse_deg",
+                    "perceived_trk_pos_rmse_m", "saturation_fraction", "max_load_factor", "mean_speed_mps",
+                    "max_speed_mps"]
+
 # (key, header, scale, format, improvement?)
-COLUMNS = (
+COLUMNS: tuple[tuple[ColumnKey, str, float, str, bool], ...] = (
     ("est_pos_rmse_m", "est pos [mm]", 1e3, "{:.1f}", True),
     ("est_yaw_rmse_deg", "est yaw [°]", 1.0, "{:.3f}", True),
     ("trk_pos_rmse_m", "trk pos [m]", 1.0, "{:.4f}", True),
@@ -55,14 +66,15 @@ def _cell(value: float | None, scale: float, fmt: str) -> str:
     return "-" if value is None else fmt.format(value * scale)
 
 
-def run_name(score: dict) -> str:
+def run_name(score: ScoreRow) -> str:
     """The run's label: its run dir's name (a bag dir named bag/ or a record file stands for its run dir)."""
-    path = Path(score.get("recording") or score.get("bag") or "record")
+    path = Path(score["recording"] or score["bag"] or "record")
     return path.parent.name if path.name == "bag" or path.is_file() else path.name
 
 
-def table(scores: list[dict]) -> str:
-    from ea_analysis.scoring import stop_warning
+def table(scores: list[ScoreRow]) -> str:
+    """The runs side by side (one line each, then their improvement against the first), then their notes."""
+    from ea_analysis.scoring import stop_warning  # project modules: imported once ensure_environment() ran
 
     names = [run_name(s) for s in scores]
     label_w = max(12, *(len(n) for n in names)) + 2
@@ -84,21 +96,25 @@ def table(scores: list[dict]) -> str:
             text = ", ".join(f"{g['mode']} {g['from_s']:.3f}-{g['to_s']:.3f} s "
                              f"(trk pos {_cell(g['trk_pos_rmse_m'], 1, '{:.4f}')} m)" for g in s["segments"])
             lines.append(f"{name}: segments {text}")
-        if s.get("stopped"):
-            lines.append(f"{name}: STOPPED: {s['stopped']}")
-        lines += [f"{name}: WARNING: {warning}" for warning in s.get("warnings", [])
-                  if not s.get("stopped") or warning != stop_warning(s["stopped"])]  # said by STOPPED above
+        stopped = s["stopped"]
+        if stopped:
+            lines.append(f"{name}: STOPPED: {stopped}")
+        lines += [f"{name}: WARNING: {warning}" for warning in s["warnings"]
+                  if not stopped or warning != stop_warning(stopped)]  # said by STOPPED above
     return "\n".join(lines)
 
 
 def main(argv: list[str]) -> int:
-    import json
-
+    """Score every run given (exit 2 for one that is not a scorable recording) and print them."""
+    # A short-lived process that makes no reference cycles worth collecting: without the cyclic collector its
+    # imports and reads allocate ~2 % faster (reference counting still frees everything).
+    gc.disable()
+    # project modules: imported once ensure_environment() ran (they import no numba, scipy nor rclpy)
     from ea_analysis.recording import BagError, RecordingError
     from ea_analysis.scoring import score_recording
 
     args = parse_args(argv)
-    scores = []
+    scores: list[ScoreRow] = []
     for path in args.runs:
         try:
             scores.append(score_recording(path, args.skip))

@@ -12,6 +12,7 @@ and rebuilds the page, its figures and the aggregate CSVs from the committed per
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -21,11 +22,13 @@ from _env import ROOT, ensure_environment
 
 ensure_environment()
 
+from ea_analysis.indi_page import IndiPageOptions, rebuild_pages  # noqa: E402
+from ea_analysis.prose import BlockError  # noqa: E402
+from ea_analysis.rebuild import Printer  # noqa: E402
+
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     """The command line (see --help)."""
-    import os
-
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per cell and mode (default 20)")
     parser.add_argument("--cycles", type=float, default=1.0, help="lemniscate cycles per flight (default 1)")
@@ -54,16 +57,24 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return args
 
 
-def main(argv: list[str]) -> int:
-    """Run the study (ea_experiments.indi_study.run_study) with the parsed options."""
-    from ea_analysis.prose import BlockError
-    from ea_experiments.indi_study import StudyOptions, rebuild_pages, run_study
+def default_paths(args: argparse.Namespace) -> tuple[Path, Path | None]:
+    """(page, README) of the command line: docs/indi.md and the repository's README unless given."""
+    return args.page or ROOT / "docs" / "indi.md", args.readme or (ROOT / "README.md" if args.page is None else None)
 
+
+def fly(args: argparse.Namespace, command: str, say: Printer) -> int:
+    """Run the study of the command line (ea_experiments.indi_study.run_study); its exit code."""
+    from ea_experiments.indi_study import StudyOptions, run_study  # flies: not for --pages-only
+
+    page, readme = default_paths(args)
+    options = StudyOptions(out=args.out, page=page, seeds=args.seeds, cycles=args.cycles, workers=args.workers,
+                           scheduler=args.scheduler, rescore=args.rescore, dry_run=args.dry_run, readme=readme)
+    return run_study(options, command, say)
+
+
+def main(argv: list[str]) -> int:
+    """Run the study, or (--pages-only) rebuild its page from the per-run CSV; the exit code."""
     args = parse_args(argv)
-    options = StudyOptions(out=args.out, page=args.page or ROOT / "docs" / "indi.md", seeds=args.seeds,
-                           cycles=args.cycles, workers=args.workers, scheduler=args.scheduler, rescore=args.rescore,
-                           dry_run=args.dry_run,
-                           readme=args.readme or (ROOT / "README.md" if args.page is None else None))
     command = "./scripts/study.py" + ("" if not argv else " " + shlex.join(argv))
 
     def say(text: str) -> None:
@@ -71,8 +82,10 @@ def main(argv: list[str]) -> int:
 
     try:
         if args.pages_only:
-            return rebuild_pages(options, command, args.runs_csv, say)
-        return run_study(options, command, say)
+            page, readme = default_paths(args)
+            return rebuild_pages(IndiPageOptions(out=args.out, page=page, readme=readme), command, args.runs_csv,
+                                 say)
+        return fly(args, command, say)
     except BlockError as err:
         print(f"study.py: {err}", file=sys.stderr)
         return 2

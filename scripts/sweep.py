@@ -16,6 +16,7 @@ from the committed per-run CSV (results/runs.csv). --study paper-length flies 10
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -25,18 +26,25 @@ from _env import ROOT, ensure_environment
 
 ensure_environment()
 
+from ea_analysis.prose import BlockError  # noqa: E402
+from ea_analysis.rebuild import Printer  # noqa: E402
+from ea_analysis.sweep_page import SweepPageOptions, rebuild_pages, study_page_options  # noqa: E402
+from ea_flight.flight_config import preset_path  # noqa: E402
+from ea_model.config import ConfigError  # noqa: E402
+
 
 def floats(text: str) -> tuple[float, ...]:
+    """'46.3,30' → (46.3, 30.0); empty items skipped."""
     return tuple(float(v) for v in text.split(",") if v.strip())
 
 
 def names(text: str) -> tuple[str, ...]:
+    """'a, b' → ('a', 'b'); empty items skipped."""
     return tuple(v.strip() for v in text.split(",") if v.strip())
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    import os
-
+    """The command line (see --help)."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--periods", default="46.3,30,20,15,10", help="lemniscate periods [s]")
     parser.add_argument("--presets", default="paper_text,paper_code,paper_code_literal")
@@ -75,25 +83,41 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return args
 
 
-def main(argv: list[str]) -> int:
-    from ea_analysis.prose import BlockError
-    from ea_experiments.sweep_report import SweepOptions, rebuild_pages, run_sweep, study_options
-    from ea_flight.flight_config import preset_path
-    from ea_model.config import ConfigError
-
-    args = parse_args(argv)
+def default_paths(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
+    """(results directory, page, README) of the command line: the study's defaults unless given."""
     study = args.study or ""
-    default_out = ROOT / "results" / ("paper_length" if study else "")
-    default_page = ROOT / "docs" / ("paper_length.md" if study else "results.md")
+    out = args.out or ROOT / "results" / ("paper_length" if study else "")
+    page = args.page or ROOT / "docs" / ("paper_length.md" if study else "results.md")
+    return out, page, args.readme or (ROOT / "README.md" if args.page is None else None)
+
+
+def page_options(args: argparse.Namespace) -> SweepPageOptions:
+    """The page's options of the command line (a named study's when --study is given)."""
+    out, page, readme = default_paths(args)
+    options = SweepPageOptions(out=out, page=page, periods=floats(args.periods), presets=names(args.presets),
+                               modes=names(args.modes), awareness=floats(args.awareness), backend=args.backend,
+                               readme=readme)
+    return study_page_options(args.study, options) if args.study else options
+
+
+def fly(args: argparse.Namespace, command: str, say: Printer) -> int:
+    """Fly the sweep of the command line (ea_experiments.sweep_report.run_sweep); its exit code."""
+    from ea_experiments.sweep_report import SweepOptions, run_sweep, study_options  # flies: not for --pages-only
+
+    out, page, readme = default_paths(args)
     options = SweepOptions(
-        out=args.out or default_out, page=args.page or default_page, periods=floats(args.periods),
-        presets=names(args.presets), modes=names(args.modes), seeds=args.seeds, cycles=args.cycles,
-        awareness=floats(args.awareness), awareness_duration_s=args.awareness_duration, backend=args.backend,
-        workers=args.jobs, scheduler=args.scheduler, domain_base=args.domain_base, graph_check=args.graph_check,
-        rescore=args.rescore, dry_run=args.dry_run,
-        readme=args.readme or (ROOT / "README.md" if args.page is None else None))
-    if study:
-        options = study_options(study, options)
+        out=out, page=page, periods=floats(args.periods), presets=names(args.presets), modes=names(args.modes),
+        seeds=args.seeds, cycles=args.cycles, awareness=floats(args.awareness),
+        awareness_duration_s=args.awareness_duration, backend=args.backend, workers=args.jobs,
+        scheduler=args.scheduler, domain_base=args.domain_base, graph_check=args.graph_check, rescore=args.rescore,
+        dry_run=args.dry_run, readme=readme)
+    return run_sweep(study_options(args.study, options) if args.study else options, command, say)
+
+
+def main(argv: list[str]) -> int:
+    """Fly the sweep, or (--pages-only) rebuild its page from the per-run CSV; the exit code."""
+    args = parse_args(argv)
+    options = page_options(args)
     try:
         for preset in options.presets:
             preset_path(preset)  # refuse an unknown preset before anything flies
@@ -108,7 +132,7 @@ def main(argv: list[str]) -> int:
     try:
         if args.pages_only:
             return rebuild_pages(options, command, args.runs_csv, say)
-        return run_sweep(options, command, say)
+        return fly(args, command, say)
     except BlockError as err:
         print(f"sweep.py: {err}", file=sys.stderr)
         return 2

@@ -3,7 +3,7 @@
 <package format="3">
   <name>ea_analysis</name>
   <version>0.1.0</version>
-  <description>ROS-free analysis of recorded flights: scores, statistics, estimator consistency, the frequency study, figures, generated results pages and the sweep planner and runner.</description>
+  <description>ROS-free analysis of recorded flights, never flying one: scores, statistics, estimator consistency, the frequency study, figures, and every generated page (sweep, INDI study, public code) with its --pages-only rebuild from the committed CSVs.</description>
   <maintainer email="maintainers@ea-control.invalid">EA control maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -20,10 +20,9 @@
   <exec_depend>python-control-pip</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>  <!-- no rosdep key yet; pip: mcap (pinned in requirements.txt) -->
-  <exec_depend>python3-dask</exec_depend>  <!-- no rosdep key yet; pip: dask (pinned in requirements.txt); the Dask sweep runner only -->
-  <exec_depend>python3-distributed</exec_depend>  <!-- no rosdep key yet; pip: distributed (pinned in requirements.txt); the Dask sweep runner only -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>ea_bringup</test_depend>  <!-- the tests fly short flights to have recordings to read -->
   <test_depend>python3-yaml</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>  <!-- an outside reader of the bags (test oracle) -->
   <test_depend>rclpy</test_depend>

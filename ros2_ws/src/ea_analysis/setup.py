@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer="EA control maintainers",
     maintainer_email="maintainers@ea-control.invalid",
-    description="Scores, statistics, consistency, frequency study, figures, results pages and sweeps (ROS-free).",
+    description="Scores, statistics, consistency, frequency study, figures and every generated page (ROS-free).",
     license="Apache-2.0",
     entry_points={"console_scripts": []},
 )

@@ -3,23 +3,18 @@
 <package format="3">
   <name>ea_experiments</name>
   <version>0.1.0</version>
-  <description>Experiments that fly: sweep planning and runners (local processes or a Dask cluster), the INDI study, the public code's noise-free flights; their pages come from ea_analysis.</description>
+  <description>Experiments that fly: sweep planning and runners (local processes or a Dask cluster), the INDI study, the public code's noise-free flights; their tables and pages come from ea_analysis (which alone rebuilds them with --pages-only).</description>
   <maintainer email="maintainers@ea-control.invalid">EA control maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>ea_model</exec_depend>
   <exec_depend>ea_flight</exec_depend>
-  <exec_depend>ea_bag</exec_depend>
   <exec_depend>ea_bringup</exec_depend>
   <exec_depend>ea_analysis</exec_depend>
-  <exec_depend>ea_controller</exec_depend>
-  <exec_depend>ea_reference</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-dask</exec_depend>  <!-- no rosdep key yet; pip: dask (pinned in requirements.txt); the Dask sweep runner only -->
   <exec_depend>python3-distributed</exec_depend>  <!-- no rosdep key yet; pip: distributed (pinned in requirements.txt); the Dask sweep runner only -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-numpy</test_depend>
   <test_depend>python3-scipy</test_depend>
 
   <export>

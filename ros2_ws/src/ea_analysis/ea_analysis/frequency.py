@@ -37,7 +37,6 @@ import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import control
 import numpy as np
@@ -49,6 +48,7 @@ from ea_controller.indi import Controller, constant_input_pinv
 from ea_controller.virtual_input import lqr_gain, virtual_input_flatness, virtual_input_lqr
 from ea_estimator.ekf import group_variances
 from ea_estimator.ekf_kernels import accel_measurement_into
+from ea_flight.flight_config import FlightConfig
 from ea_model.dynamics import acceleration_rows, state_derivative
 from ea_model.integrator import propagate
 from ea_model.jacobians import acceleration_input_jacobian, error_state_jacobians
@@ -68,9 +68,6 @@ from ea_model.rotations import (
 )
 from ea_model.sensor_suite import SensorsConfig
 from ea_model.state import ACCEL_ROWS, ERROR_DIM, INPUT_DIM, POS, QUAT, RATE, VEL, make_state
-
-if TYPE_CHECKING:
-    from ea_flight.flight_config import FlightConfig
 
 __all__ = [
     "CHANNELS",

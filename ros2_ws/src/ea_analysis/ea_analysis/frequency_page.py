@@ -15,7 +15,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import matplotlib
 
@@ -25,6 +25,7 @@ import matplotlib.colors
 import matplotlib.pyplot as plt
 import numpy as np
 from ea_bag.provenance import stamp
+from ea_flight.flight_config import flight_config
 
 from ea_analysis import frequency as fr
 
@@ -43,13 +44,26 @@ STATE_NAMES = ("ξx", "ξy", "ξz", "vx", "vy", "vz", "θx", "θy", "θz", "ωx"
 Key = tuple[str, str, float]  # (preset, law, speed)
 
 
+class ChannelMetricsRow(TypedDict):
+    """One row of the page's metric tables (and of ``scripts/freq.py --json``): one loop channel of one
+    (preset, law) at one of the paper's velocities, with its frequency-domain metrics (:data:`COLUMNS`) in
+    both modes."""
+
+    preset: str
+    law: str
+    velocity: float
+    channel: str
+    baseline: dict[str, float]
+    ea: dict[str, float]
+
+
 @dataclass
 class FrequencyPage:
     """What :func:`write_frequency_page` produced."""
 
     page: Path
     figures: list[Path]
-    table: list[dict[str, Any]]  # one row per (preset, law, paper velocity, channel): baseline and EA metrics
+    table: list[ChannelMetricsRow]  # one row per (preset, law, paper velocity, channel)
     results: dict[Key, fr.PointResult] = field(repr=False)
     elapsed_s: float
 
@@ -87,8 +101,6 @@ def rel(a: float, b: float) -> str:
 def run_study(presets: Sequence[str], laws: Sequence[str], velocities: Sequence[float],
               turn_rate: float) -> dict[Key, fr.PointResult]:
     """:func:`ea_analysis.frequency.analyze_point` for every (preset, law, speed), in that order."""
-    from ea_flight.flight_config import flight_config
-
     results = {}
     for preset in presets:
         flight = flight_config(preset)
@@ -119,7 +131,7 @@ def operating_point_lines(results: Mapping[Key, fr.PointResult]) -> list[str]:
 
 def metric_table_lines(results: Mapping[Key, fr.PointResult], preset: str, law: str,
                        paper: Mapping[tuple[float, str], Mapping[str, float]],
-                       table: list[dict[str, Any]]) -> list[str]:
+                       table: list[ChannelMetricsRow]) -> list[str]:
     """One 'Table' section: paper rows and ours per channel at the paper's velocities; appends to ``table``."""
     lines = [f"## Table: preset `{preset}`, law `{law}`", "",
              "Rows per velocity: paper baseline / paper EA, then ours per channel (baseline, EA, "
@@ -140,7 +152,7 @@ def metric_table_lines(results: Mapping[Key, fr.PointResult], preset: str, law: 
             lines.append(f"| {v:g} | ours baseline | {label} | " + " | ".join(fmt(b[c]) for c in COLUMNS) + " |")
             lines.append(f"| {v:g} | ours EA | {label} | " + " | ".join(fmt(e[c]) for c in COLUMNS) + " |")
             lines.append(f"| {v:g} | EA vs baseline | {label} | " + " | ".join(rel(e[c], b[c]) for c in COLUMNS) + " |")
-            table.append({"preset": preset, "law": law, "velocity": v, "channel": ch, "baseline": b, "ea": e})
+            table.append(ChannelMetricsRow(preset=preset, law=law, velocity=v, channel=ch, baseline=b, ea=e))
     lines.append("")
     return lines
 
@@ -270,7 +282,7 @@ def write_frequency_page(out_dir: Path | str, command: str, *, presets: Sequence
                  "Every number below is computed by `ea_analysis/frequency.py`.", ""]
         lines += [METHOD.format(turn_rate=turn_rate, vmin=min(speeds), vmax=max(speeds), n=len(speeds)), ""]
         lines += operating_point_lines(results)
-        table: list[dict[str, Any]] = []
+        table: list[ChannelMetricsRow] = []
         for preset in presets:
             for law in laws:
                 lines += metric_table_lines(results, preset, law, paper, table)

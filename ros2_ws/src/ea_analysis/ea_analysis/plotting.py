@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from ea_controller.diagnostics import D_DELTA_NORM, D_DET_CORRELATION
+from ea_flight.flight_config import config_from_params_text
 from ea_flight.record import FlightRecord
 from ea_model.faults import fault_windows
 from ea_model.mixer import wrench_to_rotor_thrusts
@@ -52,8 +53,6 @@ def labelled_flight(record: FlightRecord, name: str, source: str = "record") -> 
 
     Raises ea_model.config.ConfigError (naming ``source``) when the record carries no usable parameters.
     """
-    from ea_flight.flight_config import config_from_params_text
-
     config = config_from_params_text(record.params_text, source)
     return LabelledFlight(f"{name} ({config.controller.mode})", record, config.vehicle,
                           fault_windows(config.plant.faults))

@@ -16,9 +16,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
+from ea_analysis.indi_tables import CellRow, PairedEffect, SourceRow
+from ea_analysis.results_page import PAPER_COLUMNS, paper_table
+from ea_analysis.run_rows import Metric, RunRow
 from ea_analysis.statistics import stopped_text
+from ea_analysis.sweep_tables import AggregateRow, AwarenessRow, GraphCheck
 
 MODES = ("baseline", "ea")
 MODE_NAMES = {"baseline": "baseline", "ea": "EA"}
@@ -114,18 +117,19 @@ def _significant(low: float, high: float) -> str:
     return "better" if low > 0 else "worse" if high < 0 else ""
 
 
-def ea_effect_sentence(entries: Sequence[Mapping[str, Any]], metric: str = "trk_pos_rmse_m") -> str:
+def ea_effect_sentence(entries: Sequence[AggregateRow], metric: Metric = "trk_pos_rmse_m") -> str:
     """One preset's EA effect over its periods: where the paired interval excludes zero (with it), and the
-    largest |mean| where it does not."""
+    largest |mean| where it does not (every entry needs paired seeds)."""
     found: dict[str, list[str]] = {"better": [], "worse": []}
     quiet = []
     for entry in entries:
-        mean, low, high = (float(entry[f"improvement_{metric}_{k}"]) for k in ("pct", "low", "high"))
+        improvement = entry.improvements[metric]
+        mean, low, high = improvement.pct, improvement.low, improvement.high
         word = _significant(low, high)
         if word:
-            found[word].append(f"T = {entry['period_s']:g} s ({interval(mean, low, high)})")
+            found[word].append(f"T = {entry.period_s:g} s ({interval(mean, low, high)})")
         else:
-            quiet.append((float(entry["period_s"]), abs(mean)))
+            quiet.append((float(entry.period_s), abs(mean)))
     parts = [f"{word} at " + ", ".join(cells) for word, cells in found.items() if cells]
     if quiet:
         largest = max(q[1] for q in quiet)
@@ -134,34 +138,33 @@ def ea_effect_sentence(entries: Sequence[Mapping[str, Any]], metric: str = "trk_
     return "; ".join(parts)
 
 
-def paper_inside_sentence(entries: Sequence[Mapping[str, Any]], paper: Mapping[tuple[float, str], Mapping[str, float]],
-                          metric: str = "trk_pos_rmse_m", column: str = "trk_pos_rmse_m") -> str:
+def paper_inside_sentence(entries: Sequence[AggregateRow], paper: Mapping[tuple[float, str], Mapping[str, float]],
+                          metric: Metric = "trk_pos_rmse_m", column: str = "trk_pos_rmse_m") -> str:
     """Where the paper's Table t:err_1 figure lies inside our 95 % interval of the mean (per preset, period, mode)."""
-    from ea_analysis.results_page import _mean_interval
-
     hits = []
     for entry in entries:
         for mode in MODES:
-            if (entry["period_s"], mode) not in paper:
+            if (entry.period_s, mode) not in paper:
                 continue
-            mean, low, high = _mean_interval(entry, mode, metric)
-            reported = paper[(entry["period_s"], mode)][column]
+            ours = entry.modes[mode].mean_interval(metric)
+            mean, low, high = ours.mean, ours.low, ours.high
+            reported = paper[(entry.period_s, mode)][column]
             if low <= reported <= high:
-                hits.append(f"`{entry['preset']}` T = {entry['period_s']:g} s {mode} (ours {num(mean)} m "
+                hits.append(f"`{entry.preset}` T = {entry.period_s:g} s {mode} (ours {num(mean)} m "
                             f"[{num(low)}, {num(high)}], the paper {num(reported)} m)")
     return "; ".join(hits) if hits else "no cell"
 
 
-def stops_sentence(aggregates: Sequence[Mapping[str, Any]], awareness: Sequence[Mapping[str, Any]]) -> str:
+def stops_sentence(aggregates: Sequence[AggregateRow], awareness: Sequence[AwarenessRow]) -> str:
     """Every cell with flights that stopped early: lemniscates per (preset, period), lateral steps per (preset,
     v_y), 'k of n' per mode; 'none' when no flight stopped."""
     parts = []
     for entry in aggregates:
-        if entry["baseline_stopped"] or entry["ea_stopped"]:
-            parts.append(f"`{entry['preset']}` T = {entry['period_s']:g} s: "
-                         + " / ".join(f"{stopped_text(entry[f'{m}_stopped'], entry[f'{m}_n'])} {MODE_NAMES[m]}"
+        if entry.modes["baseline"].stopped or entry.modes["ea"].stopped:
+            parts.append(f"`{entry.preset}` T = {entry.period_s:g} s: "
+                         + " / ".join(f"{stopped_text(entry.modes[m].stopped, entry.modes[m].runs)} {MODE_NAMES[m]}"
                                       for m in MODES))
-    steps: dict[tuple[str, float], dict[str, Mapping[str, Any]]] = {}
+    steps: dict[tuple[str, float], dict[str, AwarenessRow]] = {}
     for row in awareness:
         steps.setdefault((row["preset"], float(row["value"])), {})[row["mode"]] = row
     for (preset, velocity), by_mode in sorted(steps.items()):
@@ -172,16 +175,14 @@ def stops_sentence(aggregates: Sequence[Mapping[str, Any]], awareness: Sequence[
     return "; ".join(parts) if parts else "none"
 
 
-def sweep_summary(page: str, command: str, description: str, rows: Sequence[Mapping[str, Any]],
-                  aggregates: Sequence[Mapping[str, Any]], checks: Sequence[Mapping[str, Any]],
-                  awareness: Sequence[Mapping[str, Any]]) -> list[str]:
+def sweep_summary(page: str, command: str, description: str, rows: Sequence[RunRow],
+                  aggregates: Sequence[AggregateRow], checks: Sequence[GraphCheck],
+                  awareness: Sequence[AwarenessRow]) -> list[str]:
     """The README block of a sweep page (docs/results.md, docs/paper_length.md) from its rows and tables."""
-    from ea_analysis.results_page import PAPER_COLUMNS, paper_table
-
     paper = paper_table()
     lemniscate = [r for r in rows if r["reference"] == "lemniscate"]
-    presets = sorted({a["preset"] for a in aggregates})
-    periods = sorted({float(a["period_s"]) for a in aggregates}, reverse=True)
+    presets = sorted({a.preset for a in aggregates})
+    periods = sorted({float(a.period_s) for a in aggregates}, reverse=True)
     cycles = sorted({round(float(r["planned_duration_s"]) / float(r["value"]), 9) for r in lemniscate})
     steps = sorted({float(r["value"]) for r in rows if r["reference"] == "lateral_step"})
     simulated = sum(float(r["planned_duration_s"]) for r in rows)
@@ -195,17 +196,17 @@ def sweep_summary(page: str, command: str, description: str, rows: Sequence[Mapp
                    + (f", plus lateral steps at {', '.join(f'{v:g}' for v in steps)} m/s" if steps else ""))
     text = [f"* [`{page}`]({page}) — `{command}`: {description}, {len(rows)} flights ({composition}), "
             f"{simulated:.0f} s simulated, seed-paired 95 % intervals{check}."]
-    by_preset = {p: sorted((a for a in aggregates if a["preset"] == p), key=lambda a: -float(a["period_s"]))
+    by_preset = {p: sorted((a for a in aggregates if a.preset == p), key=lambda a: -float(a.period_s))
                  for p in presets}
     inside = []
     for preset, entries in by_preset.items():
-        compared = [e for e in entries if (e["period_s"], "baseline") in paper and (e["period_s"], "ea") in paper]
+        compared = [e for e in entries if (e.period_s, "baseline") in paper and (e.period_s, "ea") in paper]
         count = 0
         for entry in compared:
-            b = paper[(entry["period_s"], "baseline")][PAPER_COLUMNS["trk_pos_rmse_m"]]
-            e = paper[(entry["period_s"], "ea")][PAPER_COLUMNS["trk_pos_rmse_m"]]
-            count += entry["improvement_trk_pos_rmse_m_low"] <= 100 * (b - e) / b <= entry[
-                "improvement_trk_pos_rmse_m_high"]
+            b = paper[(entry.period_s, "baseline")][PAPER_COLUMNS["trk_pos_rmse_m"]]
+            e = paper[(entry.period_s, "ea")][PAPER_COLUMNS["trk_pos_rmse_m"]]
+            tracking = entry.improvements["trk_pos_rmse_m"]
+            count += tracking.low <= 100 * (b - e) / b <= tracking.high
         inside.append(f"{count} of {len(compared)} periods for `{preset}`")
     text.append("Headline: the paper's EA tracking improvement lies inside our paired 95 % interval in "
                 + ", ".join(inside) + ".")
@@ -213,12 +214,12 @@ def sweep_summary(page: str, command: str, description: str, rows: Sequence[Mapp
                 + "; ".join(f"`{p}` {ea_effect_sentence(entries)}" for p, entries in by_preset.items()) + ".")
     estimation = []
     for preset, entries in by_preset.items():
-        means = [1000 * float(e[f"{m}_est_pos_rmse_m_mean"]) for e in entries for m in MODES]
+        means = [1000 * e.modes[m].mean("est_pos_rmse_m") for e in entries for m in MODES]
         estimation.append(f"`{preset}` {num(min(means))}–{num(max(means))} mm")
     paper_est = [row["est_pos_rmse_mm"] for key, row in paper.items() if key[0] in periods]
     paper_gain = sorted(100 * (paper[(t, "baseline")]["est_pos_rmse_mm"] - paper[(t, "ea")]["est_pos_rmse_mm"])
                         / paper[(t, "baseline")]["est_pos_rmse_mm"] for t in periods if (t, "ea") in paper)
-    largest = max(abs(float(a["improvement_est_pos_rmse_m_pct"])) for a in aggregates)
+    largest = max(abs(a.improvements["est_pos_rmse_m"].pct) for a in aggregates)
     text.append("Estimation error (est. pos RMSE, means over the seeds, both modes): " + ", ".join(estimation)
                 + (f"; the paper {num(min(paper_est))}–{num(max(paper_est))} mm" if paper_est else "")
                 + f". EA changes it by at most {pct(largest).lstrip('+')} % (|paired mean|) in every cell"
@@ -233,11 +234,11 @@ def sweep_summary(page: str, command: str, description: str, rows: Sequence[Mapp
 # ------------------------------------------------------------------------------------ the INDI study
 
 
-def _counts(rows: Sequence[Mapping[str, Any]], prefix: str) -> tuple[list[float], list[float], int]:
-    """(significant gains, significant losses, not significant) of the rows' ``prefix`` intervals."""
-    better = sorted(float(r[f"{prefix}_pct"]) for r in rows if float(r[f"{prefix}_low"]) > 0)
-    worse = sorted(float(r[f"{prefix}_pct"]) for r in rows if float(r[f"{prefix}_high"]) < 0)
-    return better, worse, len(rows) - len(better) - len(worse)
+def _counts(effects: Sequence[PairedEffect]) -> tuple[list[float], list[float], int]:
+    """(significant gains, significant losses, not significant) of paired intervals."""
+    better = sorted(e.pct for e in effects if e.low > 0)
+    worse = sorted(e.pct for e in effects if e.high < 0)
+    return better, worse, len(effects) - len(better) - len(worse)
 
 
 def _span(values: Sequence[float]) -> str:
@@ -247,42 +248,42 @@ def _span(values: Sequence[float]) -> str:
     return f" ({pct(values[0])} %)" if len(values) == 1 else f" ({pct(values[0])} % to {pct(values[-1])} %)"
 
 
-def indi_summary(page: str, command: str, rows: Sequence[Mapping[str, Any]], cell_rows: Sequence[Mapping[str, Any]],
-                 source_rows: Sequence[Mapping[str, Any]], metric: str = "trk_pos_rmse_m") -> list[str]:
+def indi_summary(page: str, command: str, rows: Sequence[RunRow], cell_rows: Sequence[CellRow],
+                 source_rows: Sequence[SourceRow], metric: Metric = "trk_pos_rmse_m") -> list[str]:
     """The README block of the INDI study page from its rows and tables."""
-    prefix = f"vs_model_{metric}"
     text = [f"* [`{page}`]({page}) — `{command}`: the INDI study, {len(rows)} flights in {len(cell_rows)} "
             f"(cell, ẋ̂ source) pairs × {len({r['mode'] for r in rows})} modes × {len({r['seed'] for r in rows})} "
             "seeds (ẋ̂ source × model mismatch ±20 % × disturbance × state source)."]
-    groups = {"the controller's mass off": [r for r in source_rows if r["parameter"] == "mass"],
-              "its inertia, drag or thrust constant off": [r for r in source_rows if r["kind"] == "mismatch"
-                                                          and r["parameter"] != "mass"],
-              "the model matched": [r for r in source_rows if r["kind"] == "matched"],
-              "a disturbance": [r for r in source_rows if r["kind"] == "disturbance"]}
+    perturbations = [(r, r.cell.perturbation) for r in source_rows]
+    groups = {"the controller's mass off": [r for r, p in perturbations if p.parameter == "mass"],
+              "its inertia, drag or thrust constant off": [r for r, p in perturbations if p.kind == "mismatch"
+                                                          and p.parameter != "mass"],
+              "the model matched": [r for r, p in perturbations if p.kind == "matched"],
+              "a disturbance": [r for r, p in perturbations if p.kind == "disturbance"]}
     parts = []
     for title, group in groups.items():
-        for preset in sorted({r["preset"] for r in group}):
-            chosen = [r for r in group if r["preset"] == preset]
-            better, worse, none = _counts(chosen, prefix)
+        for preset in sorted({r.cell.preset for r in group}):
+            chosen = [r for r in group if r.cell.preset == preset]
+            better, worse, none = _counts([r.vs_model.effects[metric] for r in chosen])
             parts.append(f"{title}, `{preset}`: better in {len(better)} of {len(chosen)}{_span(better)}, worse in "
                          f"{len(worse)}{_span(worse)}")
     text.append("Sensor- and observer-based against model-based INDI, trk. total RMSE (seed-paired over every "
                 "(cell, mode), positive = lower error than model): " + "; ".join(parts) + ".")
-    better, worse, none = _counts(cell_rows, f"improvement_{metric}")
+    better, worse, none = _counts([r.ea_vs_baseline.effects[metric] for r in cell_rows])
     helps = f"EA helps in {len(better)} of {len(cell_rows)} (cell, source) pairs"
     if better:
-        most = max((r for r in cell_rows if float(r[f"improvement_{metric}_low"]) > 0),
-                   key=lambda r: float(r[f"improvement_{metric}_pct"]))
-        helps += f"{_span(better)[:-1]}; largest: `{most['cell']}`, {most['source']})"
+        most = max((r for r in cell_rows if r.ea_vs_baseline.effects[metric].low > 0),
+                   key=lambda r: r.ea_vs_baseline.effects[metric].pct)
+        helps += f"{_span(better)[:-1]}; largest: {most.where})"
     by_state = []
-    for state in sorted({r["state_source"] for r in cell_rows}):
-        _, hurt, _ = _counts([r for r in cell_rows if r["state_source"] == state], f"improvement_{metric}")
+    for state in sorted({r.cell.state_source for r in cell_rows}):
+        _, hurt, _ = _counts([r.ea_vs_baseline.effects[metric] for r in cell_rows if r.cell.state_source == state])
         by_state.append(f"{len(hurt)} flying on the {state}{_span(hurt)}")
     text.append(f"EA vs baseline, trk. total RMSE: {helps}, hurts in {len(worse)} — {', '.join(by_state)} — and "
                 f"makes no significant difference in {none}.")
-    stops = [f"`{r['cell']}`, {r['source']}: "
-             + " / ".join(f"{stopped_text(r[f'{m}_stopped'], r[f'{m}_n'])} {MODE_NAMES[m]}" for m in MODES)
-             for r in cell_rows if any(r[f"{m}_stopped"] for m in MODES)]
+    stops = [f"{r.where}: "
+             + " / ".join(f"{stopped_text(r.modes[m].stopped, r.modes[m].runs)} {MODE_NAMES[m]}" for m in MODES)
+             for r in cell_rows if any(r.modes[m].stopped for m in MODES)]
     text.append("Flights that stopped early (diverged; they stay in the means): " + ("; ".join(stops) or "none")
                 + ".")
     return wrap(" ".join(text))

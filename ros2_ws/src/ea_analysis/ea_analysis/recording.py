@@ -29,27 +29,30 @@ control steps are the control instants of the steps it flew.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
-import re
 import struct
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
-from functools import cache, lru_cache
+from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, TypedDict
 
 import numpy as np
 from ea_bag import BagContents, BagError, bag_is_complete, read_bag_once
 from ea_bag.arrays import topic_arrays
-from ea_bag.codec import DIAGNOSTICS_TYPE
+from ea_bag.codec import DIAGNOSTICS_TYPE, decode_diagnostics_many
 from ea_bag.constants import RUN_CONFIG_METADATA_NAME
+from ea_bag.interfaces import message_definition
 from ea_controller.diagnostics import D_EA, DIAGNOSTIC_KEYS, DIAGNOSTICS_SIZE, FLAG_KEYS, diagnostics_vector
 from ea_flight.flight_config import FlightConfig, config_from_params_text
 from ea_flight.record import RECORD_SCHEMA_VERSION, Backend, FlightRecord, RecordingError, find_recording
 from ea_model.config import ConfigError
 from ea_model.mixer import wrench_from_vector
-from ea_model.state import states_from_odometry
+from ea_model.reference_state import SETPOINT_SIZE
+from ea_model.state import INPUT_DIM, ODOM_SIZE, STATE_DIM, states_from_odometry
 from ea_ros.protocol import Manifest, decode_manifest, layouts, step_ns
 from ea_ros.topics import (
     APPLIED_WRENCH,
@@ -70,8 +73,41 @@ ROW_TOPICS = (GROUND_TRUTH, ODOM, REFERENCE, CMD, CONTROLLER_DIAGNOSTICS)
 #: Parameters whose in-flight changes :func:`parameter_changes` reports.
 TRACKED_PARAMETERS = ("controller.mode",)
 PARAMETER_EVENT_TYPE = "rcl_interfaces/msg/ParameterEvent"
+#: The ``ea_run_config`` entries a bag's FlightRecord keeps in its ``metadata`` (besides the backend).
+RECORD_METADATA_KEYS = ("git_revision", "schema_version", "namespace")
 #: What a bag without ``schema_version`` in its run configuration is (schema 2 added the key).
 UNVERSIONED_BAG_SCHEMA = "1"
+
+
+class RunConfig(TypedDict, total=False):
+    """The bag's MCAP metadata record ``ea_run_config`` (a flat str -> str map), as far as reading it needs."""
+
+    params_file_text: str  # the resolved params file of the flight
+    git_revision: str
+    schema_version: str  # absent in schema-1 bags
+    namespace: str  # the graph's namespace ('' or absent: the root)
+
+
+def run_config(metadata: dict[str, dict[str, str]]) -> RunConfig:
+    """The ``ea_run_config`` fields of a bag's metadata records (those it has)."""
+    record = metadata.get(RUN_CONFIG_METADATA_NAME, {})
+    out: RunConfig = {}
+    if "params_file_text" in record:
+        out["params_file_text"] = record["params_file_text"]
+    if "git_revision" in record:
+        out["git_revision"] = record["git_revision"]
+    if "schema_version" in record:
+        out["schema_version"] = record["schema_version"]
+    if "namespace" in record:
+        out["namespace"] = record["namespace"]
+    return out
+
+
+class Track(NamedTuple):
+    """One topic's messages as arrays: sorted unique header stamps and each stamp's values."""
+
+    stamps: np.ndarray  # (N,) int64 ns
+    values: np.ndarray  # (N, width) float64
 
 
 @dataclass(frozen=True)
@@ -150,19 +186,37 @@ def record_from_bag(bag_dir: Path | str, *, tolerate_truncation: bool = False) -
     return read_bag_recording(bag_dir, tolerate_truncation=tolerate_truncation)[0]
 
 
+@contextmanager
+def _cyclic_gc_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector (reference counting still frees everything): reading a bag
+    allocates ~10^5 small acyclic containers (ea_bag's per-message tuples), and each batch of them would make
+    the collector traverse the young heap for nothing (~10 % of reading a 20 s bag)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def read_bag_recording(bag_dir: Path | str, *, tolerate_truncation: bool = False
                        ) -> tuple[FlightRecord, RecordingInfo]:
     """(FlightRecord, RecordingInfo) of a graph run's bag, from one pass over its messages."""
-    bag_dir = Path(bag_dir)
+    with _cyclic_gc_paused():
+        return _read_bag_recording(Path(bag_dir), tolerate_truncation)
+
+
+def _read_bag_recording(bag_dir: Path, tolerate_truncation: bool) -> tuple[FlightRecord, RecordingInfo]:
     contents, names = _read_bag(bag_dir, tolerate_truncation)
-    run_config = contents.metadata.get(RUN_CONFIG_METADATA_NAME, {})
-    params_text = run_config.get("params_file_text", "")
+    stored = run_config(contents.metadata)
+    params_text = stored.get("params_file_text", "")
     try:
         dt = stored_config(params_text, str(bag_dir)).settings.dt
     except ConfigError as err:
         raise RecordingError(f"{bag_dir}: bag has no usable run configuration ({err})") from err
     wire = layouts()
-    tracks: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # relative topic name -> (stamps, values)
+    tracks: dict[str, Track] = {}  # relative topic name -> its track
     for topic in (GROUND_TRUTH, ODOM, REFERENCE, CMD, APPLIED_WRENCH):
         if contents.messages.get(names[topic.name]):
             _log, stamps, values = topic_arrays(contents, names[topic.name], wire[topic.name])
@@ -176,7 +230,7 @@ def read_bag_recording(bag_dir: Path | str, *, tolerate_truncation: bool = False
             raise _undecodable(bag_dir, diagnostics_topic, err) from err
         tracks[CONTROLLER_DIAGNOSTICS.name] = _last_per_stamp(stamps, values)
     record = _rows(tracks, dt, bag_dir)
-    schema_version = run_config.get("schema_version") or UNVERSIONED_BAG_SCHEMA
+    schema_version = stored.get("schema_version") or UNVERSIONED_BAG_SCHEMA
     manifest = _done_manifest(contents, names[SIM_STEP.name], bag_dir)
     if manifest is not None and schema_version == UNVERSIONED_BAG_SCHEMA and not manifest.control_steps:
         period = stored_config(params_text, str(bag_dir)).controller.period_steps  # schema 1 did not count them
@@ -187,15 +241,15 @@ def read_bag_recording(bag_dir: Path | str, *, tolerate_truncation: bool = False
         _check_type(contents, events_topic, PARAMETER_EVENT_TYPE)
         try:
             changes = parameter_changes([m[2] for m in contents.messages[events_topic]],
-                                        namespace=run_config.get("namespace", ""))
+                                        namespace=stored.get("namespace", ""))
         except ValueError as err:
             raise _undecodable(bag_dir, events_topic, err) from err
     record.params_text = params_text
     record.stopped_reason = manifest.reason if manifest is not None else ""
-    record.metadata = {"backend": Backend.GRAPH.value, **{k: v for k, v in run_config.items()
-                                                         if k in ("git_revision", "schema_version", "namespace")}}
+    raw = contents.metadata.get(RUN_CONFIG_METADATA_NAME, {})
+    record.metadata = {"backend": Backend.GRAPH.value, **{k: v for k, v in raw.items() if k in RECORD_METADATA_KEYS}}
     info = RecordingInfo(path=bag_dir, backend=Backend.GRAPH, schema_version=schema_version,
-                         git_revision=run_config.get("git_revision", "unrecorded"),
+                         git_revision=stored.get("git_revision", "unrecorded"),
                          message_counts=dict(contents.counts), manifest=manifest, parameter_changes=changes,
                          complete=contents.complete)
     return record, info
@@ -245,7 +299,8 @@ def _read_bag(bag_dir: Path, tolerate_truncation: bool) -> tuple[BagContents, di
 
 
 def _topic_names(metadata: dict[str, dict[str, str]]) -> dict[str, str]:
-    namespace = metadata.get(RUN_CONFIG_METADATA_NAME, {}).get("namespace", "")
+    """{relative topic name: the bag's topic name} of RECORD_TOPICS under the run's namespace."""
+    namespace = run_config(metadata).get("namespace", "")
     return {topic.name: resolve(topic.name, namespace) for topic in RECORD_TOPICS}
 
 
@@ -255,18 +310,24 @@ def _check_type(contents: BagContents, topic: str, type_name: str) -> None:
         raise RecordingError(f"{contents.bag_dir}: topic {topic!r} has type {recorded}, expected {type_name}")
 
 
-def _last_per_stamp(stamps: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(sorted unique stamps, the values of each stamp's last message): a re-sent stamp counts once."""
+def _last_per_stamp(stamps: np.ndarray, values: np.ndarray) -> Track:
+    """The track of messages in bag order: sorted unique stamps, the values of each stamp's last message (a
+    re-sent stamp counts once)."""
+    if stamps.size < 2 or np.all(stamps[1:] > stamps[:-1]):  # the usual case: every stamp once, in order
+        return Track(stamps, values)
     reversed_unique, first_from_end = np.unique(stamps[::-1], return_index=True)
-    return reversed_unique, values[len(stamps) - 1 - first_from_end]
+    return Track(reversed_unique, values[len(stamps) - 1 - first_from_end])
 
 
-def _rows(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dt: float, bag_dir: Path) -> FlightRecord:
+def _rows(tracks: dict[str, Track], dt: float, bag_dir: Path) -> FlightRecord:
     """The FlightRecord of the stamps every row topic has (u_act NaN where /sim/applied_wrench is missing)."""
     stamps: np.ndarray | None = None
     for topic in ROW_TOPICS:
-        present = tracks[topic.name][0] if topic.name in tracks else np.empty(0, dtype=np.int64)
-        stamps = present if stamps is None else np.intersect1d(stamps, present, assume_unique=True)
+        present = tracks[topic.name].stamps if topic.name in tracks else np.empty(0, dtype=np.int64)
+        if stamps is None or np.array_equal(stamps, present):
+            stamps = present
+        else:
+            stamps = np.intersect1d(stamps, present, assume_unique=True)
     assert stamps is not None
     grid = step_ns(dt)
     off_grid = np.flatnonzero(stamps % grid)
@@ -276,10 +337,12 @@ def _rows(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dt: float, bag_dir: 
 
     def values(topic: Topic) -> np.ndarray:
         own_stamps, own_values = tracks[topic.name]
+        if np.array_equal(own_stamps, stamps):  # the usual case: the topic has every row's stamp and no other
+            return np.ascontiguousarray(own_values)
         return np.ascontiguousarray(own_values[np.searchsorted(own_stamps, stamps)])
 
     n = int(stamps.size)
-    u_act = np.full((n, 4), np.nan)
+    u_act = np.full((n, INPUT_DIM), np.nan)
     if APPLIED_WRENCH.name in tracks:
         wrench_stamps, wrench_values = tracks[APPLIED_WRENCH.name]
         where = np.minimum(np.searchsorted(wrench_stamps, stamps), max(wrench_stamps.size - 1, 0))
@@ -288,10 +351,10 @@ def _rows(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dt: float, bag_dir: 
     return FlightRecord(
         dt=dt,
         step=(stamps // grid).astype(np.int64),
-        x_true=np.ascontiguousarray(states_from_odometry(values(GROUND_TRUTH)) if n else np.empty((0, 13))),
-        odometry=values(ODOM) if n else np.empty((0, 85)),
-        setpoint=values(REFERENCE) if n else np.empty((0, 19)),
-        u_cmd=np.ascontiguousarray(wrench_from_vector(values(CMD))) if n else np.empty((0, 4)),
+        x_true=np.ascontiguousarray(states_from_odometry(values(GROUND_TRUTH)) if n else np.empty((0, STATE_DIM))),
+        odometry=values(ODOM) if n else np.empty((0, ODOM_SIZE)),
+        setpoint=values(REFERENCE) if n else np.empty((0, SETPOINT_SIZE)),
+        u_cmd=np.ascontiguousarray(wrench_from_vector(values(CMD))) if n else np.empty((0, INPUT_DIM)),
         u_act=u_act,
         diagnostics=values(CONTROLLER_DIAGNOSTICS) if n else np.empty((0, DIAGNOSTICS_SIZE)),
     )
@@ -306,29 +369,14 @@ ENCODED_KEYS = (*(key for key, _ in DIAGNOSTIC_KEYS[:2]), "mode", *(key for key,
                 *(key for key, _ in FLAG_KEYS))
 
 
-@cache
-def _payload_pattern() -> re.Pattern[bytes]:
-    """The KeyValue sequence of one controller/diagnostics payload, one group per value.
-
-    Per pair: the key's CDR string (u32 length with NUL, the key, NUL), alignment padding (zeros), the
-    value's u32 length (< 256: one non-zero byte, three zero bytes), the value's characters, NUL.
-    """
-    pairs = []
-    for key in ENCODED_KEYS:
-        name = key.encode("ascii")
-        literal = struct.pack("<I", len(name) + 1) + name + b"\x00"
-        pairs.append(re.escape(literal) + rb"\x00*[\x01-\xff]\x00\x00\x00([^\x00]*)\x00")
-    return re.compile(rb"\x00*".join(pairs))
-
-
 def decode_controller_diagnostics(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray]:
     """(stamps (N,) int64 ns, diagnostics vectors (N, 15)) of controller/diagnostics payloads.
 
     Same result as ``ea_ros.protocol.diagnostics_vector`` of ``ea_bag.codec.decode_diagnostics`` on each
-    payload, in bulk: one regular expression finds the value strings of every payload in one scan, and
-    numpy parses them (its string to float64 cast rounds correctly, like ``float()``; tested). Payloads in
-    another layout (keys missing, reordered or added: an older or foreign bag) fall back to the
-    per-message decoder.
+    payload, in bulk: the CDR of every payload is walked in lockstep with numpy (:class:`_CdrCursor`), which
+    finds each KeyValue's strings, and numpy parses the value strings (its string to float64 cast rounds
+    correctly, like ``float()``; tested). Payloads in another layout (keys missing, reordered or added: an
+    older or foreign bag) fall back to the per-message decoder.
     """
     n = len(payloads)
     if n == 0:
@@ -336,40 +384,123 @@ def decode_controller_diagnostics(payloads: Sequence[bytes]) -> tuple[np.ndarray
     fast = _decode_diagnostics_bulk(payloads)
     if fast is not None:
         return fast
-    from ea_bag.codec import decode_diagnostics_many
-
     stamps, rows = decode_diagnostics_many(list(payloads))
     return stamps, np.array([diagnostics_vector(row) for row in rows]).reshape(n, DIAGNOSTICS_SIZE)
 
 
-_STAMP = np.dtype([("sec", "<i4"), ("nanosec", "<u4")])
+_WORD = np.dtype("<u4")
+_HEADER_WORDS = 1  # the encapsulation (00 01: plain little-endian CDR, then two option bytes)
+
+
+class _CdrCursor:
+    """One read position in each of N CDR payloads, advanced in lockstep (numpy, no per-message loop).
+
+    The payloads are joined with each one padded to a multiple of 4 bytes, so that CDR's 4-byte alignment
+    (relative to each payload's start) is the buffer's and every aligned field is a whole uint32 word. A
+    read past its payload's end clears that payload's ``ok`` (its values are then meaningless).
+    """
+
+    def __init__(self, payloads: Sequence[bytes]) -> None:
+        sizes = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
+        padded = -(-sizes // 4)
+        self.words = np.frombuffer(b"".join(p + bytes(-len(p) % 4) for p in payloads), dtype=_WORD)
+        self.starts = np.cumsum(padded) - padded  # in words
+        self.ends = self.starts * 4 + sizes  # in bytes
+        self.position = (self.starts + _HEADER_WORDS) * 4  # in bytes
+        self.ok = (sizes >= 4 * _HEADER_WORDS) & (self.word_at(self.starts * 4) & 0xFFFF == 0x0100)
+
+    def word_at(self, positions: np.ndarray) -> np.ndarray:
+        """The uint32 at each (aligned) byte position, as int64 (clipped to the buffer: check ``ok``)."""
+        return np.take(self.words, positions >> 2, mode="clip").astype(np.int64)
+
+    def align(self) -> None:
+        """Skip the padding before the next 4-byte field."""
+        self.position = -(-self.position // 4) * 4
+
+    def u32(self) -> np.ndarray:
+        """The next (aligned) uint32 of every payload."""
+        self.align()
+        self.ok &= self.position + 4 <= self.ends
+        out = self.word_at(self.position)
+        self.position = self.position + 4
+        return out
+
+    def skip(self, size: int) -> None:
+        """Skip ``size`` bytes (e.g. a byte field)."""
+        self.position = self.position + size
+        self.ok &= self.position <= self.ends
+
+    def string(self) -> tuple[np.ndarray, np.ndarray]:
+        """(byte position, length with its NUL) of the next CDR string of every payload (its characters start
+        on a word: right after the aligned length)."""
+        length = self.u32()
+        start = self.position
+        self.position = start + length
+        self.ok &= (length >= 1) & (self.position <= self.ends)
+        return start, length
+
+    def string_words(self, start: np.ndarray, length: np.ndarray, width: int) -> np.ndarray:
+        """(N, width) words from each string's start, the bytes past the string (its NUL included) zeroed."""
+        words = np.take(self.words, (start >> 2)[:, None] + np.arange(width), mode="clip")
+        chars = words.view(np.uint8)  # (N, 4 width), little-endian: byte b of word w at 4 w + b
+        chars[np.arange(4 * width) >= (length - 1)[:, None]] = 0
+        return words
+
+    def expect_string(self, text: bytes) -> None:
+        """The next CDR string must be ``text``, followed by zero padding (``ok`` cleared where it is not)."""
+        start, length = self.string()
+        width = (len(text) + 4) // 4  # words of the characters and the NUL, padding included
+        expected = np.frombuffer(text.ljust(4 * width, b"\x00"), dtype=_WORD)
+        found = np.take(self.words, (start >> 2)[:, None] + np.arange(width), mode="clip")
+        self.ok &= (length == len(text) + 1) & np.all(found == expected, axis=1)
+
+    def text(self) -> np.ndarray:
+        """(N,) the next CDR string of every payload, as numpy bytes (NUL and padding stripped; empty where the
+        payload is not ``ok``)."""
+        start, length = self.string()
+        length = np.where(self.ok, length, 1)
+        width = max(int(-(-length.max() // 4)), 1)
+        return self.string_words(start, length, width).view(f"S{4 * width}")[:, 0]
 
 
 def _decode_diagnostics_bulk(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray] | None:
-    """The fast path of :func:`decode_controller_diagnostics`; None unless every payload matches once, in order."""
+    """The fast path of :func:`decode_controller_diagnostics`; None unless every payload is a DiagnosticArray
+    of one status whose KeyValues are exactly :data:`ENCODED_KEYS`, in order, with zero padding.
+
+    The walk follows ``ea_bag.codec.encode_diagnostics``: header (stamp, frame_id), one status (level byte,
+    name, message, hardware_id), the KeyValue sequence.
+    """
     n = len(payloads)
-    if any(len(p) < 16 or p[0:2] != b"\x00\x01" for p in payloads):
+    cursor = _CdrCursor(payloads)
+    sec, nanosec = cursor.u32(), cursor.u32()  # header.stamp
+    cursor.string()  # header.frame_id
+    cursor.ok &= cursor.u32() == 1  # one DiagnosticStatus
+    cursor.skip(1)  # level
+    for _field in ("name", "message", "hardware_id"):
+        cursor.string()
+    cursor.ok &= cursor.u32() == len(ENCODED_KEYS)
+    text: dict[str, np.ndarray] = {}
+    for key in ENCODED_KEYS:
+        cursor.expect_string(key.encode("ascii"))
+        if not np.all(cursor.ok):
+            return None
+        text[key] = cursor.text()
+    if not np.all(cursor.ok):
         return None
-    found = _payload_pattern().findall(b"".join(payloads))
-    if len(found) != n:
-        return None
-    heads = np.frombuffer(b"".join(p[4:12] for p in payloads), dtype=_STAMP)
-    stamps = heads["sec"].astype(np.int64) * 1_000_000_000 + heads["nanosec"].astype(np.int64)
-    text = np.array(found, dtype=np.bytes_)  # (N, len(ENCODED_KEYS)) value strings
-    column = {key: i for i, key in enumerate(ENCODED_KEYS)}
+    stamps = sec.astype(np.int32).astype(np.int64) * 1_000_000_000 + nanosec  # sec is a signed int32
     out = np.empty((n, DIAGNOSTICS_SIZE))
-    floats = [index for _key, index in DIAGNOSTIC_KEYS]
-    out[:, floats] = text[:, [column[key] for key, _index in DIAGNOSTIC_KEYS]].astype(np.float64)  # exact parse
+    for key, index in DIAGNOSTIC_KEYS:
+        out[:, index] = text[key].astype(np.float64)  # exact parse
     for key, index in FLAG_KEYS:
-        out[:, index] = text[:, column[key]] == b"true"
-    out[:, D_EA] = text[:, column["mode"]] == b"ea"
+        out[:, index] = text[key] == b"true"
+    out[:, D_EA] = text["mode"] == b"ea"
     return stamps, out
 
 
 # ------------------------------------------------------------------------------------ /parameter_events
 
 
-def _parameter_value_text(value: Any) -> str:
+def _parameter_value_text(value: Any) -> str:  # mcap-ros2-support's dynamic messages are untyped
     """A ParameterValue as text: the string itself for strings, Python's str() of the value otherwise."""
     fields = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value", 5: "byte_array_value",
               6: "bool_array_value", 7: "integer_array_value", 8: "double_array_value", 9: "string_array_value"}
@@ -392,9 +523,8 @@ def parameter_changes(payloads: Sequence[bytes], names: Sequence[str] = TRACKED_
     """
     if not payloads:
         return ()
-    from ea_bag.interfaces import message_definition
-    from mcap.records import Schema
-    from mcap_ros2.decoder import DecoderFactory
+    from mcap.records import Schema  # mcap (ea_bag's reader) and mcap-ros2-support's dynamic decoder: only bags
+    from mcap_ros2.decoder import DecoderFactory  # with /parameter_events messages need them
 
     schema = Schema(id=1, name=PARAMETER_EVENT_TYPE, encoding="ros2msg",
                     data=message_definition(PARAMETER_EVENT_TYPE).encode("utf-8"))

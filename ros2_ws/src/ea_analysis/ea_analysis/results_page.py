@@ -3,22 +3,18 @@
 Everything on the page is computed from the sweep's rows; the header names the command and the
 git revision. Nothing is hand-edited.
 
-Inputs (what the sweep hands over):
+Inputs (what the sweep hands over, :mod:`ea_analysis.sweep_page`):
 
-* ``aggregates``: one dict per (preset, period) with ``preset``, ``period_s``, ``mean_speed_mps``,
-  ``max_speed_mps``, ``paired_n`` and, per mode m in (baseline, ea) and metric c in :data:`METRICS`,
-  ``{m}_{c}_mean``, ``{m}_{c}_std``, ``{m}_n``, ``{m}_stopped`` (flights that stopped early, in the
-  means), ``{m}_saturation_fraction_mean``, plus ``improvement_{c}_pct`` / ``_low`` / ``_high`` and
-  ``detectable_{c}_pct``;
-* ``rows`` (per run): ``name``, ``preset``, ``reference``, ``value``, ``mode``, ``seed``, ``stopped``,
-  ``nees_pose_nees_mean``, ``nees_twist_nees_mean``;
-* ``nees``: ``preset``, ``reference``, ``value``, ``mode``, ``runs``, ``stopped``, ``pose_nees``,
-  ``twist_nees``, ``pose_in_band``, ``twist_in_band``;
-* awareness flights: {(preset, v_y, mode): FlightRecord} (``ea_flight.record``, e.g. from
-  ``ea_analysis.recording.load_recording``) and outcome rows with ``preset``, ``value``, ``mode``,
-  ``duration_s``, ``runs``, ``stopped`` (how many of them stopped early), ``stop_reason`` (the first
-  one's), the two :func:`maneuver_demand` keys and ``det_drop`` (:func:`det_drop` of the flight's
-  record, which is the score's ``one_minus_det_sigma_max``).
+* ``aggregates``: the :class:`ea_analysis.sweep_tables.AggregateRow` of each (preset, period): speeds
+  flown, each mode's mean ± std of every metric of :data:`METRICS` with its count of flights that stopped
+  early (in the means), and the paired EA-vs-baseline improvement with the effect the seeds can detect;
+* ``rows``: the per-flight :class:`ea_analysis.run_rows.RunRow` (for the NEES figure and the graph check);
+* ``nees``: the :class:`ea_analysis.sweep_tables.NeesRow` of each (preset, reference, value, mode);
+* :class:`SweepFigures`: the figures, and for the awareness maneuver the
+  :class:`ea_analysis.sweep_tables.AwarenessRow` of each (preset, v_y, mode); its figures are drawn from
+  the flights' records, {(preset, v_y, mode): FlightRecord} (``ea_flight.record``, e.g. from
+  ``ea_analysis.recording.load_recording``); :func:`det_drop` of a record is the score's
+  ``one_minus_det_sigma_max``.
 
 No flight that diverged or stopped early is hidden in an average: every table counts them per cell
 (``k of n``) under :data:`ea_analysis.statistics.STOPPED_NOTE`, which says the means include them.
@@ -29,10 +25,10 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from importlib import resources
 from itertools import pairwise
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -46,20 +42,27 @@ from ea_flight.record import FlightRecord
 from ea_model.reference_state import SETPOINT_VELOCITY
 from ea_model.rotations import euler_zyx_from_quat_many, quat_to_rotmat_many
 from ea_model.state import QUAT, VEL
+from scipy import stats
 
 from ea_analysis.consistency import ConsistencySummary
 from ea_analysis.metrics import one_minus_det
 from ea_analysis.plotting import MODE_COLOURS
-from ea_analysis.statistics import STOPPED_NOTE, minimum_detectable_effect, stopped_text
-
-if TYPE_CHECKING:
-    from ea_flight.flight_config import FlightConfig
+from ea_analysis.run_rows import Metric, RunRow, nan_if_missing
+from ea_analysis.statistics import (
+    STOPPED_NOTE,
+    ModeSummary,
+    mean_std_text,
+    minimum_detectable_effect,
+    stopped_text,
+    three_digits,
+)
+from ea_analysis.sweep_tables import AggregateRow, AwarenessRow, GraphCheck, NeesRow
 
 PAPER_TABLE = "table_tracking_rmse.csv"
 """The paper's Table t:err_1, shipped as package data of ea_model (``ea_model/data``)."""
-METRICS = ("est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_yaw_rmse_deg")
+METRICS: tuple[Metric, ...] = ("est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_yaw_rmse_deg")
 """The score columns the page tabulates (keys of the sweep's rows and aggregates)."""
-COLUMN_TITLES = {
+COLUMN_TITLES: dict[Metric, tuple[str, float]] = {
     "est_pos_rmse_m": ("est. pos [mm]", 1000.0),
     "est_yaw_rmse_deg": ("est. yaw [°]", 1.0),
     "trk_pos_rmse_m": ("trk. pos [m]", 1.0),
@@ -68,7 +71,7 @@ COLUMN_TITLES = {
     "trk_vertical_rmse_m": ("trk. vertical [m]", 1.0),
     "perceived_trk_pos_rmse_m": ("perceived trk. pos [m]", 1.0),
 }
-PAPER_COLUMNS = {"est_pos_rmse_m": "est_pos_rmse_mm", "est_yaw_rmse_deg": "est_yaw_rmse_deg",
+PAPER_COLUMNS: dict[Metric, str] = {"est_pos_rmse_m": "est_pos_rmse_mm", "est_yaw_rmse_deg": "est_yaw_rmse_deg",
                  "trk_pos_rmse_m": "trk_pos_rmse_m", "trk_yaw_rmse_deg": "trk_yaw_rmse_deg",
                  "perceived_trk_pos_rmse_m": "trk_pos_rmse_m"}
 
@@ -88,42 +91,45 @@ def det_drop(record: FlightRecord) -> float:
     return float(1.0 - np.nanmin(record.diagnostics[:, D_DET_CORRELATION]))
 
 
-def _fmt(value: float | None, scale: float = 1.0) -> str:
-    """value × scale to three significant digits; — when missing or not finite."""
-    return "—" if value is None or not math.isfinite(value) else f"{value * scale:.3g}"
+@dataclass(frozen=True)
+class SweepFigures:
+    """The figures of a results page (paths under the page's directory) and the awareness maneuver's rows.
+
+    ``rmse``: RMSE against speed; ``nees``: every run's NEES (None: not drawn); ``awareness``: the awareness
+    figures, one per preset; ``awareness_note``: a line under them (why they were kept rather than drawn);
+    ``awareness_rows``: the outcome of the lateral steps (none when the sweep flew none).
+    """
+
+    rmse: Path
+    nees: Path | None = None
+    awareness: Sequence[Path] = ()
+    awareness_note: str = ""
+    awareness_rows: Sequence[AwarenessRow] = field(default_factory=list)
 
 
-def _pm(entry: Mapping[str, Any], mode: str, metric: str, scale: float) -> str:
-    """'mean ± std' of one mode's metric in an aggregate row."""
-    mean, std = entry.get(f"{mode}_{metric}_mean", math.nan), entry.get(f"{mode}_{metric}_std", math.nan)
-    return f"{_fmt(mean, scale)} ± {_fmt(std, scale)}"
-
-
-def _stops(entry: Mapping[str, Any], mode: str) -> str:
+def _stops(summary: ModeSummary) -> str:
     """'k of n': how many of one mode's flights in an aggregate row stopped early."""
-    return stopped_text(int(entry[f"{mode}_stopped"]), int(entry[f"{mode}_n"]))
+    return stopped_text(summary.stopped, summary.runs)
 
 
-def _both_stops(entry: Mapping[str, Any]) -> str:
+def _both_stops(entry: AggregateRow) -> str:
     """'k of n / k of n': baseline's and EA's stopped flights in an aggregate row."""
-    return f"{_stops(entry, 'baseline')} / {_stops(entry, 'ea')}"
+    return f"{_stops(entry.modes['baseline'])} / {_stops(entry.modes['ea'])}"
 
 
-def rmse_vs_speed_figure(aggregates: Sequence[Mapping[str, Any]], path: Path) -> Path:
+def rmse_vs_speed_figure(aggregates: Sequence[AggregateRow], path: Path) -> Path:
     """Four RMSE columns vs mean speed flown, both modes with 95 % CI bars, one line style per preset."""
-    from scipy import stats
-
     fig, axes = plt.subplots(2, 2, figsize=(10, 7.5), dpi=100)
     styles = {"paper_text": "-", "paper_code": "--"}
     for ax, metric in zip(axes.flat, METRICS, strict=True):
         title, scale = COLUMN_TITLES[metric]
-        for preset in sorted({a["preset"] for a in aggregates}):
-            group = sorted((a for a in aggregates if a["preset"] == preset), key=lambda a: a["mean_speed_mps"])
-            speed = [a["mean_speed_mps"] for a in group]
+        for preset in sorted({a.preset for a in aggregates}):
+            group = sorted((a for a in aggregates if a.preset == preset), key=lambda a: a.mean_speed_mps)
+            speed = [a.mean_speed_mps for a in group]
             for mode in ("baseline", "ea"):
-                mean = np.array([a[f"{mode}_{metric}_mean"] for a in group]) * scale
-                std = np.array([a[f"{mode}_{metric}_std"] for a in group]) * scale
-                n = np.array([a[f"{mode}_n"] for a in group])
+                mean = np.array([a.modes[mode].mean(metric) for a in group]) * scale
+                std = np.array([a.modes[mode].std(metric) for a in group]) * scale
+                n = np.array([a.modes[mode].runs for a in group])
                 half = np.where(n > 1, stats.t.ppf(0.975, np.maximum(n - 1, 1)) * std / np.sqrt(n), 0.0)
                 ax.errorbar(speed, mean, yerr=np.nan_to_num(half), color=MODE_COLOURS[mode],
                             linestyle=styles.get(preset, ":"), marker="o", markersize=3, capsize=3,
@@ -140,7 +146,7 @@ def rmse_vs_speed_figure(aggregates: Sequence[Mapping[str, Any]], path: Path) ->
     return path
 
 
-def nees_per_run_figure(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+def nees_per_run_figure(rows: Sequence[RunRow], path: Path) -> Path:
     """Every run's averaged pose and twist NEES (6 dof each), grouped by preset, reference and mode.
 
     The dashed lines are the per-step 95 % χ² band; a consistent filter's run averages sit near 6.
@@ -149,10 +155,11 @@ def nees_per_run_figure(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
                   key=lambda r: (r["preset"], r["reference"], -float(r["value"]), r["mode"], r["seed"]))
     fig, axes = plt.subplots(2, 1, figsize=(10, 6), dpi=100, sharex=True)
     low, high = ConsistencySummary.band()
-    for ax, key, title in ((axes[0], "nees_pose_nees_mean", "pose NEES"),
-                           (axes[1], "nees_twist_nees_mean", "twist NEES")):
-        for i, row in enumerate(runs):
-            ax.plot(i, row[key], "o", markersize=3, color=MODE_COLOURS[row["mode"]])
+    pose = [nan_if_missing(r.get("nees_pose_nees_mean")) for r in runs]
+    twist = [nan_if_missing(r.get("nees_twist_nees_mean")) for r in runs]
+    for ax, values, title in ((axes[0], pose, "pose NEES"), (axes[1], twist, "twist NEES")):
+        for i, (row, value) in enumerate(zip(runs, values, strict=True)):
+            ax.plot(i, value, "o", markersize=3, color=MODE_COLOURS[row["mode"]])
         for level in (low, 6.0, high):
             ax.axhline(level, color="0.4", linestyle="--" if level != 6.0 else "-", linewidth=0.8)
         ax.set_yscale("log")
@@ -179,30 +186,7 @@ def nees_per_run_figure(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     return path
 
 
-def maneuver_demand(config: FlightConfig, duration_s: float, dt: float = 1e-3) -> dict[str, float]:
-    """What a reference asks of the vehicle against what it can give, for reading the awareness flights.
-
-    ``peak_demand_mps2``: the largest horizontal acceleration of the reference over the flight.
-    ``available_mps2``: the horizontal acceleration the vehicle can hold at constant altitude: with the
-    flatness law, what its thrust cap (``controller.flatness.max_thrust_fraction``) leaves beside m g;
-    with the public code's LQR (no cap), the rotors' full thrust.
-    """
-    from ea_controller.virtual_input import limit_thrust_vector
-    from ea_reference.reference import make_reference
-
-    vehicle = config.vehicle
-    reference = make_reference(config.reference, vehicle)
-    times = np.arange(round(duration_s / dt) + 1) * dt
-    acceleration = reference.sample(times, vehicle).acceleration
-    peak = float(np.max(np.hypot(acceleration[:, 0], acceleration[:, 1])))
-    fraction = (config.controller.flatness.max_thrust_fraction
-                if config.controller.virtual_input == "flatness" else 1.0)
-    budget = fraction * vehicle.max_collective_thrust
-    sideways = limit_thrust_vector(np.array([1e9, 0.0, vehicle.hover_thrust]), budget)
-    return {"peak_demand_mps2": peak, "available_mps2": float(sideways[0]) / vehicle.mass}
-
-
-def awareness_statements(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+def awareness_statements(rows: Sequence[AwarenessRow]) -> list[str]:
     """Plain findings of the lateral-step flights, derived from the outcome rows."""
     lines = []
     for preset in sorted({r["preset"] for r in rows}):
@@ -271,59 +255,48 @@ def awareness_figures(records: Mapping[tuple[str, float, str], FlightRecord], ou
     return paths
 
 
-def statements(aggregates: Sequence[Mapping[str, Any]]) -> list[str]:
+def statements(aggregates: Sequence[AggregateRow]) -> list[str]:
     """Plain findings derived from the numbers: where EA's paired CI excludes zero, and which way."""
     paper = paper_table()
     lines = []
     for entry in aggregates:
+        metric: Metric
         for metric in ("trk_pos_rmse_m", "est_pos_rmse_m"):
-            low = entry.get(f"improvement_{metric}_low", math.nan)
-            high = entry.get(f"improvement_{metric}_high", math.nan)
-            mean = entry.get(f"improvement_{metric}_pct", math.nan)
-            if not math.isfinite(mean):
+            improvement = entry.improvement(metric)
+            if improvement is None or not math.isfinite(improvement.pct):
                 continue
-            key = (entry["period_s"], "baseline")
+            low, high, mean = improvement.low, improvement.high, improvement.pct
+            key = (entry.period_s, "baseline")
             claim = ""
-            if key in paper and (entry["period_s"], "ea") in paper:
-                b, e = paper[key][PAPER_COLUMNS[metric]], paper[(entry["period_s"], "ea")][PAPER_COLUMNS[metric]]
+            if key in paper and (entry.period_s, "ea") in paper:
+                b, e = paper[key][PAPER_COLUMNS[metric]], paper[(entry.period_s, "ea")][PAPER_COLUMNS[metric]]
                 reported = 100 * (b - e) / b
                 inside = low <= reported <= high
                 claim = (f"; the paper reports {reported:+.1f} %, "
                          + ("inside our interval: consistent" if inside else "outside our interval: not reproduced"))
             verdict = ("EA better" if low > 0 else "EA worse" if high < 0 else "no significant difference")
-            stops = (f"; {_stops(entry, 'baseline')} baseline and {_stops(entry, 'ea')} EA flights stopped early "
-                     "(in the means)" if entry["baseline_stopped"] or entry["ea_stopped"] else "")
-            lines.append(f"* {entry['preset']}, T = {entry['period_s']:g} s ({entry['mean_speed_mps']:.2f} m/s mean), "
+            baseline, ea = entry.modes["baseline"], entry.modes["ea"]
+            stops = (f"; {_stops(baseline)} baseline and {_stops(ea)} EA flights stopped early "
+                     "(in the means)" if baseline.stopped or ea.stopped else "")
+            lines.append(f"* {entry.preset}, T = {entry.period_s:g} s ({entry.mean_speed_mps:.2f} m/s mean), "
                          f"{COLUMN_TITLES[metric][0]}: {verdict} — improvement {mean:+.2f} % "
-                         f"[{low:+.2f}, {high:+.2f}] (95 % CI, {entry.get('paired_n', 0)} paired seeds){claim}{stops}.")
+                         f"[{low:+.2f}, {high:+.2f}] (95 % CI, {entry.paired_n} paired seeds){claim}{stops}.")
     return lines
 
 
-def _mean_interval(entry: Mapping[str, Any], mode: str, metric: str) -> tuple[float, float, float]:
-    """(mean, low, high): Student-t 95 % interval of the mean of ``metric`` over the seeds of ``mode``."""
-    from scipy.stats import t as student
-
-    mean = float(entry.get(f"{mode}_{metric}_mean", math.nan))
-    std = float(entry.get(f"{mode}_{metric}_std", math.nan))
-    n = int(entry.get(f"{mode}_n", 0))
-    if n < 2 or not math.isfinite(std):
-        return mean, mean, mean
-    half = float(student.ppf(0.975, n - 1)) * std / math.sqrt(n)
-    return mean, mean - half, mean + half
+VERDICT_METRICS: tuple[tuple[Metric, str, float, str], ...] = (
+    ("est_pos_rmse_m", "est_pos_rmse_mm", 1000.0, "est. pos [mm]"),
+    ("trk_pos_rmse_m", "trk_pos_rmse_m", 1.0, "trk. pos, true [m]"),
+    ("perceived_trk_pos_rmse_m", "trk_pos_rmse_m", 1.0, "trk. pos, x̂ − x_ref (the code's metric) [m]"),
+)
 
 
-VERDICT_METRICS = (("est_pos_rmse_m", "est_pos_rmse_mm", 1000.0, "est. pos [mm]"),
-                   ("trk_pos_rmse_m", "trk_pos_rmse_m", 1.0, "trk. pos, true [m]"),
-                   ("perceived_trk_pos_rmse_m", "trk_pos_rmse_m", 1.0, "trk. pos, x̂ − x_ref (the code's metric) [m]"))
-
-
-def verdict_lines(aggregates: Sequence[Mapping[str, Any]], preset: str) -> list[str]:
+def verdict_lines(aggregates: Sequence[AggregateRow], preset: str) -> list[str]:
     """Generated verdict for one preset: per period and metric, is the paper's figure inside our 95 % interval;
     then which of the table's claims (magnitudes, trend with period, EA improvement) the numbers reproduce."""
     paper = paper_table()
-    entries = sorted((a for a in aggregates if a["preset"] == preset and a.get("label", "") == ""),
-                     key=lambda a: -a["period_s"])
-    entries = [a for a in entries if (a["period_s"], "baseline") in paper]
+    entries = sorted((a for a in aggregates if a.preset == preset and a.label == ""), key=lambda a: -a.period_s)
+    entries = [a for a in entries if (a.period_s, "baseline") in paper]
     if not entries:
         return []
     lines = [STOPPED_NOTE, "",
@@ -334,20 +307,22 @@ def verdict_lines(aggregates: Sequence[Mapping[str, Any]], preset: str) -> list[
     for entry in entries:
         for metric, column, scale, title in VERDICT_METRICS:
             for mode in ("baseline", "ea"):
-                mean, low, high = _mean_interval(entry, mode, metric)
-                reported = paper[(entry["period_s"], mode)][column] / (scale if column.endswith("_mm") else 1.0)
+                interval = entry.modes[mode].mean_interval(metric)
+                mean, low, high = interval.mean, interval.low, interval.high
+                reported = paper[(entry.period_s, mode)][column] / (scale if column.endswith("_mm") else 1.0)
                 inside = low <= reported <= high
                 inside_count[metric] += inside
                 total += metric == "trk_pos_rmse_m"
-                lines.append(f"| {entry['period_s']:g} | {title} | {mode} | {_fmt(mean, scale)} [{_fmt(low, scale)}, "
-                             f"{_fmt(high, scale)}] | {_stops(entry, mode)} | {_fmt(reported, scale)} | "
+                lines.append(f"| {entry.period_s:g} | {title} | {mode} | {three_digits(mean, scale)} "
+                             f"[{three_digits(low, scale)}, {three_digits(high, scale)}] | "
+                             f"{_stops(entry.modes[mode])} | {three_digits(reported, scale)} | "
                              f"{'yes' if inside else 'no'} |")
     lines.append("")
-    periods = [e["period_s"] for e in entries]
+    periods = [e.period_s for e in entries]
     summary = []
     for metric, column, scale, title in VERDICT_METRICS:
-        ours = [e.get(f"baseline_{metric}_mean", math.nan) for e in entries]
-        theirs = [paper[(e["period_s"], "baseline")][column] for e in entries]
+        ours = [e.modes["baseline"].mean(metric) for e in entries]
+        theirs = [paper[(e.period_s, "baseline")][column] for e in entries]
         ours_up = all(b >= a for a, b in pairwise(ours))
         theirs_up = all(b >= a for a, b in pairwise(theirs))
         ours_trend = ("grows" if ours_up else "falls" if all(b <= a for a, b in pairwise(ours)) else "is not monotonic")
@@ -365,10 +340,10 @@ def verdict_lines(aggregates: Sequence[Mapping[str, Any]], preset: str) -> list[
     for metric, _column, _scale, title in VERDICT_METRICS[1:2] + VERDICT_METRICS[0:1]:
         cells = []
         for entry in entries:
-            low = entry.get(f"improvement_{metric}_low", math.nan)
-            high = entry.get(f"improvement_{metric}_high", math.nan)
-            pb = paper[(entry["period_s"], "baseline")][PAPER_COLUMNS[metric]]
-            pe = paper[(entry["period_s"], "ea")][PAPER_COLUMNS[metric]]
+            improvement = entry.improvement(metric)
+            low, high = (math.nan, math.nan) if improvement is None else (improvement.low, improvement.high)
+            pb = paper[(entry.period_s, "baseline")][PAPER_COLUMNS[metric]]
+            pe = paper[(entry.period_s, "ea")][PAPER_COLUMNS[metric]]
             reported = 100 * (pb - pe) / pb
             cells.append(low <= reported <= high)
         summary.append(f"* **EA improvement, {title}**: the paper's improvement lies inside our paired 95 % interval "
@@ -376,7 +351,7 @@ def verdict_lines(aggregates: Sequence[Mapping[str, Any]], preset: str) -> list[
     return lines + summary
 
 
-def graph_check_lines(checks: Sequence[Mapping[str, Any]], rows: Sequence[Mapping[str, Any]] = ()) -> list[str]:
+def graph_check_lines(checks: Sequence[GraphCheck], rows: Sequence[RunRow] = ()) -> list[str]:
     """The graph check: flights re-flown through the node graph, and whether every score field was identical
     (``rows``: the sweep's score rows, for whether each core flight stopped early; the graph flight's own
     ``stopped`` is one of the fields compared)."""
@@ -397,18 +372,16 @@ def graph_check_lines(checks: Sequence[Mapping[str, Any]], rows: Sequence[Mappin
     return [*lines, ""]
 
 
-def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]], nees: Sequence[Mapping[str, Any]],
-               settings: Mapping[str, Any], figures: Mapping[str, Any], *,
+def write_page(command: str, out: Path, aggregates: Sequence[AggregateRow], nees: Sequence[NeesRow],
+               settings: Mapping[str, str | int], figures: SweepFigures, *,
                title: str = "Time-domain results: baseline INDI vs EA-INDI",
-               checks: Sequence[Mapping[str, Any]] = (), rows: Sequence[Mapping[str, Any]] = (),
+               checks: Sequence[GraphCheck] = (), rows: Sequence[RunRow] = (),
                runs_csv: str = "results/runs.csv") -> Path:
     """Render the results page at ``out``.
 
-    ``figures``: ``rmse`` (Path), optional ``nees`` (Path), ``awareness`` (list of Paths), ``awareness_note``
-    (a line under them) and ``awareness_rows`` (outcome rows, see the module docstring); figure paths must lie
-    under ``out.parent``.
-    ``checks``: the sweep's graph check entries (name, fields_compared, differing). ``runs_csv``: where the
-    page says the per-run numbers are.
+    ``settings``: the 'What was flown' lines; ``figures``: see :class:`SweepFigures` (figure paths must lie
+    under ``out.parent``). ``checks``: the sweep's graph check. ``runs_csv``: where the page says the per-run
+    numbers are.
     """
     paper = paper_table()
     lines = [f"# {title}", "", stamp(command), "", "## What was flown", ""]
@@ -418,7 +391,7 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
               "the same seed share every random stream, so improvements are seed-paired "
               "(100 (baseline − EA) / baseline, positive = EA better) with Student-t 95 % intervals.", ""]
     lines += graph_check_lines(checks, rows)
-    pairs = sorted({int(a["paired_n"]) for a in aggregates if a.get("paired_n")})
+    pairs = sorted({a.paired_n for a in aggregates if a.paired_n})
     if pairs:
         n = pairs[0]
         lines += [f"Statistical power: with {n} paired seeds a two-sided paired t-test at α = 0.05 detects, with "
@@ -428,37 +401,39 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
                   "column 'detectable' converts this to percent with the spread observed in each row: a smaller "
                   "true effect would usually be missed, so 'no significant difference' there means 'smaller "
                   "than that, or absent', not 'absent'.", ""]
-    for preset in sorted({a["preset"] for a in aggregates}):
+    for preset in sorted({a.preset for a in aggregates}):
         lines += [f"## Table t:err_1, preset `{preset}`", "", STOPPED_NOTE, "",
                   "| T [s] | mean / max speed flown [m/s] | column | baseline (mean ± std) | EA (mean ± std) | "
                   "stopped (baseline / EA) | improvement [95 % CI] | detectable (80 % power) | paper baseline | "
                   "paper EA | paper label [m/s] |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
-        for entry in (a for a in aggregates if a["preset"] == preset):
+        for entry in (a for a in aggregates if a.preset == preset):
             for metric in METRICS:
                 title, scale = COLUMN_TITLES[metric]
-                pb = paper.get((entry["period_s"], "baseline"), {})
-                pe = paper.get((entry["period_s"], "ea"), {})
-                improvement = entry.get(f"improvement_{metric}_pct", math.nan)
-                ci = (f"{improvement:+.1f} % [{entry[f'improvement_{metric}_low']:+.1f}, "
-                      f"{entry[f'improvement_{metric}_high']:+.1f}]") if math.isfinite(improvement) else "—"
-                detectable = entry.get(f"detectable_{metric}_pct", math.nan)
+                pb = paper.get((entry.period_s, "baseline"), {})
+                pe = paper.get((entry.period_s, "ea"), {})
+                improvement = entry.improvement(metric)
+                ci = (f"{improvement.pct:+.1f} % [{improvement.low:+.1f}, {improvement.high:+.1f}]"
+                      if improvement is not None and math.isfinite(improvement.pct) else "—")
+                detectable = math.nan if improvement is None else improvement.detectable_pct
                 power = f"±{detectable:.2g} %" if math.isfinite(detectable) else "—"
                 lines.append(
-                    f"| {entry['period_s']:g} | {entry['mean_speed_mps']:.2f} / {entry['max_speed_mps']:.2f} | "
+                    f"| {entry.period_s:g} | {entry.mean_speed_mps:.2f} / {entry.max_speed_mps:.2f} | "
                     f"{title} | "
-                    f"{_pm(entry, 'baseline', metric, scale)} | {_pm(entry, 'ea', metric, scale)} | "
+                    f"{mean_std_text(entry.modes['baseline'], metric, scale)} | "
+                    f"{mean_std_text(entry.modes['ea'], metric, scale)} | "
                     f"{_both_stops(entry)} | {ci} | {power} | "
-                    f"{_fmt(pb.get(PAPER_COLUMNS[metric]))} | {_fmt(pe.get(PAPER_COLUMNS[metric]))} | "
-                    f"{_fmt(pb.get('velocity_mps'))} |")
+                    f"{three_digits(pb.get(PAPER_COLUMNS[metric]))} | {three_digits(pe.get(PAPER_COLUMNS[metric]))} | "
+                    f"{three_digits(pb.get('velocity_mps'))} |")
             lines.append(
-                f"| {entry['period_s']:g} | | saturated steps | "
-                f"{_fmt(entry.get('baseline_saturation_fraction_mean', math.nan), 100)} % | "
-                f"{_fmt(entry.get('ea_saturation_fraction_mean', math.nan), 100)} % | {_both_stops(entry)} | | | | | |")
+                f"| {entry.period_s:g} | | saturated steps | "
+                f"{three_digits(entry.modes['baseline'].mean('saturation_fraction'), 100)} % | "
+                f"{three_digits(entry.modes['ea'].mean('saturation_fraction'), 100)} % | "
+                f"{_both_stops(entry)} | | | | | |")
         lines.append("")
     lines += ["Paper numbers: Table t:err_1 (`ea_model/data/table_tracking_rmse.csv`). The paper's velocity labels "
               "do not follow from its geometry and periods (see README); the speeds above are those flown.", "",
-              f"![RMSE vs speed]({figures['rmse'].relative_to(out.parent)})", "",
+              f"![RMSE vs speed]({figures.rmse.relative_to(out.parent)})", "",
               "## Estimator consistency (marginal NEES per run, expected 6; per-step 95 % band [1.24, 14.45])", "",
               STOPPED_NOTE, "",
               "| preset | reference | T or v_y | mode | runs | stopped | pose NEES | twist NEES | pose steps in band | "
@@ -468,23 +443,24 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
                      f"{stopped_text(row['stopped'], row['runs'])} | "
                      f"{row['pose_nees']:.2f} | {row['twist_nees']:.2f} | {100 * row['pose_in_band']:.0f} % | "
                      f"{100 * row['twist_in_band']:.0f} % |")
-    if figures.get("nees"):
+    if figures.nees:
         lines += ["", f"Every run's averages (one dot per run; `{runs_csv}` holds the numbers):", "",
-                  f"![NEES per run]({figures['nees'].relative_to(out.parent)})"]
-    split = [a for a in aggregates if "baseline_trk_horizontal_rmse_m_mean" in a]
+                  f"![NEES per run]({figures.nees.relative_to(out.parent)})"]
+    split = [a for a in aggregates if "trk_horizontal_rmse_m" in a.modes["baseline"].metrics]
     if split:
         lines += ["", "## Tracking error split (true, world frame) and the perceived error", "", STOPPED_NOTE, "",
                   "| preset | T [s] | mode | stopped | horizontal [m] | vertical [m] | perceived x̂ − x_ref [m] |",
                   "|---|---|---|---|---|---|---|"]
         for entry in split:
             for mode in ("baseline", "ea"):
-                lines.append(f"| {entry['preset']} | {entry['period_s']:g} | {mode} | {_stops(entry, mode)} | "
-                             f"{_pm(entry, mode, 'trk_horizontal_rmse_m', 1.0)} | "
-                             f"{_pm(entry, mode, 'trk_vertical_rmse_m', 1.0)} | "
-                             f"{_pm(entry, mode, 'perceived_trk_pos_rmse_m', 1.0)} |")
+                summary = entry.modes[mode]
+                lines.append(f"| {entry.preset} | {entry.period_s:g} | {mode} | {_stops(summary)} | "
+                             f"{mean_std_text(summary, 'trk_horizontal_rmse_m')} | "
+                             f"{mean_std_text(summary, 'trk_vertical_rmse_m')} | "
+                             f"{mean_std_text(summary, 'perceived_trk_pos_rmse_m')} |")
     lines += ["", "## What reproduces and what does not (generated from the numbers above)", ""]
     lines += statements(aggregates)
-    for preset in sorted({a["preset"] for a in aggregates}):
+    for preset in sorted({a.preset for a in aggregates}):
         verdict = verdict_lines(aggregates, preset)
         if verdict:
             lines += ["", f"### Verdict against Table t:err_1, preset `{preset}`", "", *verdict]
@@ -492,25 +468,25 @@ def write_page(command: str, out: Path, aggregates: Sequence[Mapping[str, Any]],
               "noise-free (preset `paper_code`) while the text states 10 Hz fixes with σ ≈ 1.5 m (preset "
               "`paper_text`); the public code's LQR yaw loop is unstable at 1 kHz with the 5 ms actuator lag "
               "and limit-cycles in saturation (see the saturated-steps rows).", ""]
-    if figures.get("awareness") or figures.get("awareness_rows"):
+    if figures.awareness or figures.awareness_rows:
         lines += ["## Awareness maneuver (fig:EA_aware_1, fig:EA_2)", "",
                   "Hover, lateral velocity step v_ref,y ∈ {2, 5, 8} m/s for 2 s from t = 2 s (edges smoothed "
                   "over `reference.step_rise_s`), then hover.", ""]
-        lines += [f"![awareness]({p.relative_to(out.parent)})" for p in figures["awareness"]]
-        if figures.get("awareness_note"):
-            lines += ["", figures["awareness_note"]]
+        lines += [f"![awareness]({p.relative_to(out.parent)})" for p in figures.awareness]
+        if figures.awareness_note:
+            lines += ["", figures.awareness_note]
         lines += ["", STOPPED_NOTE, "",
                   "| preset | v_y [m/s] | mode | stopped | flown [s] | peak demanded / holdable lateral accel. "
                   "[m/s²] | max det Σ̄ drop (1 − min det Σ̄) | first stop |",
                   "|---|---|---|---|---|---|---|---|"]
-        rows = sorted(figures.get("awareness_rows", []), key=lambda r: (r["preset"], r["value"], r["mode"]))
-        for row in rows:
-            lines.append(f"| {row['preset']} | {row['value']:g} | {row['mode']} | "
-                         f"{stopped_text(row['stopped'], row['runs'])} | {row['duration_s']:.2f} | "
-                         f"{row.get('peak_demand_mps2', math.nan):.1f} / {row.get('available_mps2', math.nan):.1f} | "
-                         f"{row.get('det_drop', float('nan')):.3f} | {row['stop_reason'] or '—'} |")
+        outcomes = sorted(figures.awareness_rows, key=lambda r: (r["preset"], r["value"], r["mode"]))
+        for outcome in outcomes:
+            lines.append(f"| {outcome['preset']} | {outcome['value']:g} | {outcome['mode']} | "
+                         f"{stopped_text(outcome['stopped'], outcome['runs'])} | {outcome['duration_s']:.2f} | "
+                         f"{outcome['peak_demand_mps2']:.1f} / {outcome['available_mps2']:.1f} | "
+                         f"{outcome['det_drop']:.3f} | {outcome['stop_reason'] or '—'} |")
         lines += ["", "What this shows (generated from the rows above):", ""]
-        lines += awareness_statements([r for r in rows if "peak_demand_mps2" in r])
+        lines += awareness_statements(outcomes)
         lines.append("")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")

@@ -2,10 +2,11 @@
 
 Flies the flight once each way (core: record.zip; graph: a bag, lockstep, ROS_DOMAIN_ID from --domain-id
 with LOCALHOST discovery), unless ``--dir`` already holds them, then times ``score_recording`` (best and
-median of ``--repeat`` calls in this process, kernels warm) split into reading the recording and scoring the
-record, and the whole ``scripts/score.py --json`` command (interpreter start and imports included), each
-with its CPU seconds. The machine load (1-minute load average before and after, CPU count) is printed
-with the figures, since the machine is shared.
+median of ``--repeat`` calls in this process) split into reading the recording and scoring the record, and
+the whole ``scripts/score.py --json`` command (interpreter start and imports included; goal: 1 s), each with
+its CPU seconds, and which heavy packages (numba, scipy, rclpy) that command imports (goal: none). The machine
+load (1-minute load average before and after, CPU count) is printed with the figures, since the machine is
+shared.
 
     python ros2_ws/src/ea_analysis/test/bench_scoring.py [--dir DIR] [--duration 20] [--repeat 5]
 """
@@ -24,7 +25,6 @@ import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
-from typing import Any
 
 ROOT = Path(__file__).resolve().parents[4]
 
@@ -34,7 +34,7 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def timings(call: Callable[[], Any], repeat: int) -> dict[str, float]:
+def timings(call: Callable[[], object], repeat: int) -> dict[str, float]:
     """Best and median wall seconds of ``repeat`` calls, and the median CPU seconds (this process and its
     children: on a shared machine the CPU time is the figure the load does not inflate)."""
     walls, cpus = [], []
@@ -45,6 +45,15 @@ def timings(call: Callable[[], Any], repeat: int) -> dict[str, float]:
         cpus.append(time.process_time() + _children_cpu_s() - cpu)
     return {"best_s": round(min(walls), 4), "median_s": round(statistics.median(walls), 4),
             "median_cpu_s": round(statistics.median(cpus), 4)}
+
+
+def heavy_imports(command: list[str], env: dict[str, str]) -> list[str]:
+    """The heavy packages (numba, llvmlite, scipy, rclpy) the command imports (``python -X importtime``)."""
+    done = subprocess.run([command[0], "-X", "importtime", *command[1:]], env=env, check=True, capture_output=True,
+                          text=True)
+    found = {line.rsplit("|", 1)[-1].strip().split(".")[0] for line in done.stderr.splitlines()
+             if line.startswith("import time:")}
+    return sorted(found & {"numba", "llvmlite", "scipy", "rclpy"})
 
 
 def fly_once(out: Path, duration_s: float, domain_id: int) -> tuple[Path, Path, dict[str, float]]:
@@ -78,10 +87,10 @@ def main(argv: list[str]) -> int:
     from ea_analysis.recording import read_recording
     from ea_analysis.scoring import recording_fields, score_record, score_recording
 
-    figures: dict[str, Any] = {}
+    figures: dict[str, dict[str, object]] = {}
     env = dict(os.environ, EA_BOOTSTRAPPED="1")
     for name, path in (("core_record", core), ("graph_bag", graph)):
-        score_recording(path)  # warm: kernels loaded from the cache, decoders built
+        score_recording(path)  # warm: modules imported, presets parsed
         record, info = read_recording(path)
         command = [sys.executable, str(ROOT / "scripts" / "score.py"), str(path), "--json"]
         figures[name] = {
@@ -92,13 +101,14 @@ def main(argv: list[str]) -> int:
                                     args.repeat),
             "score_py_command": timings(partial(subprocess.run, command, env=env, check=True, capture_output=True),
                                         max(1, args.repeat // 2)),
+            "score_py_heavy_imports": heavy_imports(command, env),
         }
     print(json.dumps({
         "duration_s": args.duration,
         "recordings": str(out),
         **walls,
         **figures,
-        "goal_s": 2.0,
+        "goal_s": 1.0,
         "load_average_1min_before": round(load_before, 2),
         "load_average_1min_after": round(os.getloadavg()[0], 2),
         "cpus": os.cpu_count(),

@@ -39,7 +39,7 @@ from mcap.reader import make_reader
 ROOT = Path(__file__).resolve().parents[4]
 SCRIPTS = ROOT / "scripts"
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "schema1_run"
-REPLAY_DOMAIN = 25
+REPLAY_DOMAIN = int(os.environ.get("EA_TEST_BAD_RECORDINGS_DOMAIN", "25"))  # the env var moves it
 FIXTURE_STEPS, FIXTURE_CONTROL_PERIOD = 1000, 10  # 1 s at dt = 1 ms, control and estimation every 10 steps
 REGENERATE = "regenerate with: python ros2_ws/src/ea_analysis/test/fixtures/make_schema1_bag.py"
 

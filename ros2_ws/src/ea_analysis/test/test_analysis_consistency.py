@@ -1,4 +1,5 @@
-"""Block NEES: χ² statistics on synthetic Gaussian errors, world-axis attitude handling, degenerate rows."""
+"""Block NEES: χ² statistics on synthetic Gaussian errors, world-axis attitude handling, degenerate rows; the numpy
+state differences against the compiled kernel, the stored χ² bands against scipy."""
 
 from __future__ import annotations
 
@@ -6,13 +7,21 @@ import math
 
 import numpy as np
 import pytest
-from ea_analysis.consistency import ConsistencySummary, block_nees, record_block_nees, summarize_consistency
+from ea_analysis.consistency import (
+    CHI2_BANDS,
+    ConsistencySummary,
+    block_nees,
+    record_block_nees,
+    state_differences,
+    summarize_consistency,
+)
 from ea_flight.record import FlightRecord
 from ea_model.rotations import quat_from_euler_zyx, quat_to_rotmat
 from ea_model.state import (
     ODOM_POSE_COVARIANCE,
     ODOM_TWIST_COVARIANCE,
     difference,
+    difference_many,
     hover_state,
     retract,
     state_to_odometry_into,
@@ -107,3 +116,41 @@ def test_band_holds_95_percent_of_chi_square_six() -> None:
 
     low, high = ConsistencySummary.band()
     assert cdf(low) == pytest.approx(0.025, abs=1e-12) and cdf(high) == pytest.approx(0.975, abs=1e-12)
+
+
+def random_states(n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 13) states with random positions, velocities, rates and unit quaternions of either sign."""
+    x = rng.normal(0.0, 2.0, (n, 13))
+    q = rng.normal(size=(n, 4))
+    x[:, 6:10] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return x
+
+
+def test_state_differences_equal_the_kernel_bit_for_bit() -> None:
+    rng = np.random.default_rng(11)
+    x, x_ref = random_states(4000, rng), random_states(4000, rng)
+    x[:5] = x_ref[:5]  # identical attitudes: the small-angle branch, Log ≈ 2 (x, y, z)
+    x[5:10, 6:10] = x_ref[5:10, 6:10] + 1e-14 * rng.normal(size=(5, 4))
+    x[10:15, 6:10] = -x_ref[10:15, 6:10]  # q and -q: the same rotation
+    x[15:20, 6:10] = [1.0, 0.0, 0.0, 0.0]
+    x_ref[15:20, 6:10] = [0.0, 1.0, 0.0, 0.0]  # a half turn: |Log| = π
+    assert np.array_equal(state_differences(x, x_ref), difference_many(x, x_ref))
+
+
+def test_state_differences_of_a_nan_quaternion_are_nan() -> None:
+    x, x_ref = random_states(3, np.random.default_rng(12)), random_states(3, np.random.default_rng(13))
+    x[1, 6:10] = np.nan  # the kernel raises; the numpy form leaves the row NaN and the others exact
+    x[2, 6:10] = 0.0
+    delta = state_differences(x, x_ref)
+    assert np.all(np.isnan(delta[1:, 6:9])) and np.array_equal(delta[0], difference(x[0], x_ref[0]))
+    assert np.array_equal(delta[:, 0:3], x[:, 0:3] - x_ref[:, 0:3])
+
+
+def test_stored_chi_square_bands_are_scipys() -> None:
+    from scipy.special import chdtri
+
+    for (dof, confidence), band in CHI2_BANDS.items():
+        tail = 0.5 * (1.0 - confidence)
+        assert band == (float(chdtri(dof, 1.0 - tail)), float(chdtri(dof, tail)))
+    tail = 0.5 * (1.0 - 0.9)
+    assert ConsistencySummary.band(4, 0.9) == (float(chdtri(4, 1.0 - tail)), float(chdtri(4, tail)))  # not stored

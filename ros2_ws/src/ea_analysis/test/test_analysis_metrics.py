@@ -1,4 +1,5 @@
-"""RMSE columns on tracks with known errors, yaw wrapping, the horizontal/vertical split, the load factor."""
+"""RMSE columns on tracks with known errors, yaw wrapping, the horizontal/vertical split, the load factor; the numpy
+forms of the rotation and load-factor kernels against the kernels, the light vector layouts against the kernels'."""
 
 from __future__ import annotations
 
@@ -7,22 +8,32 @@ import math
 import numpy as np
 import pytest
 from ea_analysis.metrics import (
+    RMSE_KEYS,
+    RmseScores,
+    euler_state12,
     flight_duration,
     flight_errors,
     horizontal_rmse,
+    load_factors,
     max_load_factor,
     nees_band,
     position_rmse,
+    quat_to_rotmat_rows,
     rms,
     rmse_scores,
+    setpoint_state12,
     vertical_rmse,
+    wrap_angle,
     yaw_rmse_deg,
 )
 from ea_controller.diagnostics import D_SATURATED
 from ea_flight.flight_config import flight_config
 from ea_flight.record import FlightRecord
+from ea_model import reference_state, rotations, state
+from ea_model.dynamics import load_factor
+from ea_model.params import DampingLaw, VehicleParams
 from ea_model.rotations import quat_from_euler_zyx
-from ea_model.state import state_to_odometry_into
+from ea_model.state import state_from_odometry_into, state_to_odometry_into, to_euler_state
 
 
 def synthetic_record(true_positions: np.ndarray, hat_positions: np.ndarray, ref_positions: np.ndarray,
@@ -131,3 +142,59 @@ def test_nees_band_of_the_mean_matches_chi_square_quantiles() -> None:
     assert round(low, 3) == 1.237 and round(high, 2) == 14.45
     low, high = nees_band(6, 50)  # the mean of 50 runs concentrates around 6
     assert 4.5 < low < 6.0 < high < 7.6
+
+
+# --- the numpy forms against the compiled kernels ------------------------------------------------------------------
+
+
+def random_states(n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 13) states: positions, velocities up to ~10 m/s, rates, unit quaternions of either sign."""
+    x = rng.normal(0.0, 3.0, (n, 13))
+    q = rng.normal(size=(n, 4))
+    x[:, 6:10] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return x
+
+
+def test_rotations_and_euler_states_equal_the_kernels_bit_for_bit() -> None:
+    rng = np.random.default_rng(21)
+    x = random_states(5000, rng)
+    x[:3, 6:10] = [[0.5, 0.5, 0.5, 0.5], [np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0], [1.0, 0.0, 0.0, 0.0]]  # θ = ±90°
+    q = np.ascontiguousarray(x[:, 6:10])
+    assert np.array_equal(quat_to_rotmat_rows(q), rotations.quat_to_rotmat_many(q))
+    assert np.array_equal(euler_state12(x), to_euler_state(x))
+    setpoints = rng.normal(0.0, 2.0, (5000, reference_state.SETPOINT_SIZE))
+    setpoints[:, 3:7] = q[:, [1, 2, 3, 0]]
+    assert np.array_equal(setpoint_state12(setpoints), reference_state.setpoint_state12(setpoints))
+    angles = rng.uniform(-20.0, 20.0, 1000)
+    assert np.array_equal(wrap_angle(angles), rotations.wrap_angle(angles))
+
+
+@pytest.mark.parametrize(("induced_drag", "damping"), [(0.0, DampingLaw.LINEAR), (2e-4, DampingLaw.LINEAR),
+                                                       (5e-4, DampingLaw.SPEED_SCALED)])
+def test_load_factors_equal_the_kernel_row_by_row(induced_drag: float, damping: DampingLaw) -> None:
+    vehicle = VehicleParams(induced_drag_coefficient=induced_drag, rotational_damping_law=damping,
+                            drag_area_xy=0.03, drag_area_z=0.07)  # drag well above rounding
+    rng = np.random.default_rng(22)
+    x = random_states(2000, rng)
+    u = np.column_stack([rng.uniform(0.0, vehicle.max_collective_thrust, 2000),
+                         rng.normal(0.0, 0.3, (2000, 3))])
+    u[:5, 0] = 0.0  # no thrust: the rotor speeds floor at 1e-12 N
+    expected = np.array([load_factor(x[i], u[i], vehicle) for i in range(len(x))])
+    np.testing.assert_allclose(load_factors(x, u, vehicle), expected, rtol=1e-12, atol=1e-15)
+
+
+def test_states_from_odometry_is_the_kernel() -> None:
+    rng = np.random.default_rng(23)
+    odometry = rng.normal(size=(10, state.ODOM_SIZE))
+    kernel = np.empty((10, state.STATE_DIM))
+    for i in range(10):
+        state_from_odometry_into(odometry[i], kernel[i])
+    assert np.array_equal(state.states_from_odometry(odometry), kernel)
+
+
+def test_rmse_keys_are_the_typed_columns() -> None:
+    n = 4
+    zeros = np.zeros(n)
+    record = synthetic_record(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), zeros, zeros, zeros)
+    scores: RmseScores = rmse_scores(flight_errors(record))
+    assert tuple(scores) == RMSE_KEYS == tuple(RmseScores.__annotations__)

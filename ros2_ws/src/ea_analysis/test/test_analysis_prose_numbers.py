@@ -20,7 +20,7 @@ import re
 from collections import defaultdict
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 import pytest
@@ -56,18 +56,35 @@ def rounds_to(printed: str, exact: float) -> bool:
     return abs(value(printed) - exact) <= 0.5 * 10.0**-digits * (1 + 1e-9) + 1e-12
 
 
+class Run(TypedDict):
+    """The columns of one flight of a committed runs.csv that this test reads (read with the csv module only)."""
+
+    label: str
+    preset: str
+    reference: str
+    value: float
+    mode: str
+    seed: int
+    planned: float
+    stopped: bool
+    trk: float
+    est: float
+    mean_speed: float
+    max_speed: float
+
+
 @cache
-def runs(study: str) -> tuple[dict[str, Any], ...]:
+def runs(study: str) -> tuple[Run, ...]:
     """The per-run CSV of ``study`` ('' = the sweep, 'paper_length', 'indi'), the columns this test reads."""
     path = RESULTS / study / "runs.csv" if study else RESULTS / "runs.csv"
     out = []
     with open(path, newline="") as handle:
         for row in csv.DictReader(handle):
-            out.append({"label": row["label"], "preset": row["preset"], "reference": row["reference"],
-                        "value": float(row["value"]), "mode": row["mode"], "seed": int(row["seed"]),
-                        "planned": float(row["planned_duration_s"]), "stopped": bool(row["stopped"]),
-                        "trk": float(row["trk_pos_rmse_m"]), "est": float(row["est_pos_rmse_m"]),
-                        "mean_speed": float(row["mean_speed_mps"]), "max_speed": float(row["max_speed_mps"])})
+            out.append(Run(label=row["label"], preset=row["preset"], reference=row["reference"],
+                           value=float(row["value"]), mode=row["mode"], seed=int(row["seed"]),
+                           planned=float(row["planned_duration_s"]), stopped=bool(row["stopped"]),
+                           trk=float(row["trk_pos_rmse_m"]), est=float(row["est_pos_rmse_m"]),
+                           mean_speed=float(row["mean_speed_mps"]), max_speed=float(row["max_speed_mps"])))
     return tuple(out)
 
 
@@ -78,13 +95,13 @@ def paper() -> dict[tuple[float, str], dict[str, float]]:
             for r in csv.DictReader(lines)}
 
 
-Runs = tuple[dict[str, Any], ...]
+Runs = tuple[Run, ...]
 
 
 @cache
 def cells_of(study: str) -> dict[tuple[str, str, str, float, str], Runs]:
     """{(label, preset, reference, value, mode): runs by seed} of ``study``."""
-    out: dict[tuple[str, str, str, float, str], list[dict[str, Any]]] = defaultdict(list)
+    out: dict[tuple[str, str, str, float, str], list[Run]] = defaultdict(list)
     for row in runs(study):
         out[(row["label"], row["preset"], row["reference"], row["value"], row["mode"])].append(row)
     return {key: tuple(sorted(group, key=lambda r: r["seed"])) for key, group in out.items()}

@@ -1,8 +1,10 @@
 """Scoring a recording (ea_analysis.scoring, scripts/score.py): segments, fault windows, Σ̄ statistics, warnings,
 the bulk decoders against rclpy's serializer, and the same score for the same flight from a bag and a record.
 
-The graph flight uses ROS_DOMAIN_ID 172 (CLI subprocesses 173) with LOCALHOST discovery; run_graph stops every
-child by PID. The unit tests run on synthetic FlightRecords with known errors.
+The graph flight uses ROS_DOMAIN_ID 172 (CLI subprocesses 173; pytest-xdist worker k adds 2 k;
+``EA_TEST_SCORING_DOMAIN=<id>`` moves the base to <id>) with LOCALHOST discovery; run_graph stops every child
+by PID. The unit tests run on synthetic FlightRecords with known errors. Scoring must import neither numba,
+scipy nor rclpy (checked in a fresh interpreter).
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ from ea_analysis.recording import (
 from ea_analysis.scoring import (
     RECORDING_FIELDS,
     RECORDING_SPECIFIC_FIELDS,
+    DiagnosticsScores,
     ScoreError,
+    ScoreRow,
     diagnostics_scores,
     mode_segments,
     score_record,
@@ -56,7 +60,10 @@ from ea_model.state import state_to_odometry_into
 
 ROOT = Path(__file__).resolve().parents[4]
 SCRIPTS = ROOT / "scripts"
-GRAPH_DOMAIN, CLI_DOMAIN = 172, 173
+# one pair of ids per pytest-xdist worker: each worker that runs a graph test flies the module's fixture itself
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or "0")
+GRAPH_DOMAIN = int(os.environ.get("EA_TEST_SCORING_DOMAIN", "172")) + 2 * _WORKER
+CLI_DOMAIN = GRAPH_DOMAIN + 1
 REQUIRED = ("bag", "preset", "overrides", "seed", "mode", "configured_mode", "reference", "period_s",
             "mean_speed_mps", "max_speed_mps", "skip_s", "duration_s", "samples", "est_pos_rmse_m",
             "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_yaw_rmse_deg", "perceived_trk_pos_rmse_m",
@@ -190,7 +197,8 @@ def test_sigma_statistics_of_known_diagnostics() -> None:
     assert scores["ea_change_tau_z_max_nm"] == pytest.approx(2e-3)
     assert scores["ea_change_tau_x_rms_nm"] == 0.0
     assert scores["thrust_capped_fraction"] == pytest.approx(0.25)
-    assert math.isnan(diagnostics_scores(np.full((2, DIAGNOSTICS_SIZE), np.nan))["sigma_rho_vv_mean"])
+    assert diagnostics_scores(np.full((2, DIAGNOSTICS_SIZE), np.nan))["sigma_rho_vv_mean"] is None  # JSON null
+    assert tuple(scores) == tuple(DiagnosticsScores.__annotations__)
 
 
 def test_warnings_extras_and_json() -> None:
@@ -211,6 +219,8 @@ def test_warnings_extras_and_json() -> None:
     assert plain["mean_nees"] is None and plain["max_load_factor"] is None  # u_act NaN → null, not NaN
     json.dumps(plain, allow_nan=False)
     assert set(RECORDING_SPECIFIC_FIELDS) <= set(RECORDING_FIELDS) <= set(plain)
+    assert tuple(plain) == tuple(ScoreRow.__annotations__)  # every field, in the typed row's order
+    assert (*RECORDING_SPECIFIC_FIELDS, "control_steps", "real_time", "warnings") == RECORDING_FIELDS
     with pytest.raises(ValueError, match="bogus"):
         score_record(record, extras={"bogus": 1})
     with pytest.raises(ScoreError, match="no complete control step"):
@@ -218,6 +228,21 @@ def test_warnings_extras_and_json() -> None:
     record.params_text = ""
     with pytest.raises(ScoreError, match="no run configuration"):
         score_record(record)
+
+
+def test_scoring_imports_no_numba_scipy_or_rclpy(tmp_path: Path) -> None:
+    """Scoring a bag and a record file in a fresh interpreter loads neither numba (the kernels), scipy nor rclpy."""
+    record = _synthetic("EEEE")
+    record.save(tmp_path)
+    fixture = Path(__file__).resolve().parent / "fixtures" / "schema1_run"
+    code = ("import sys\n"
+            "from ea_analysis.scoring import score_recording\n"
+            f"score_recording({str(tmp_path)!r}); score_recording({str(fixture)!r})\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'numba', 'scipy', 'rclpy', 'llvmlite'}))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, EA_BOOTSTRAPPED="1"))
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
 
 
 # --- bulk decoders against rclpy's own (de)serializer ---------------------------------------------------------------

@@ -48,35 +48,89 @@ wanted topics) with :mod:`ea_bag.arrays` / :mod:`ea_bag.codec` to turn payloads 
 :func:`read_bag` for decoded mcap-ros2-support objects.
 """
 
-from ea_bag.arrays import diagnostics_arrays, topic_arrays
-from ea_bag.canonical import canonical_cdr
-from ea_bag.codec import (
-    DIAGNOSTICS_TYPE,
-    FixedLayout,
-    clock_layout,
-    decode_diagnostics,
-    decode_diagnostics_many,
-    encode_diagnostics,
-    imu_layout,
-    odometry_layout,
-    pose_with_covariance_layout,
-    trajectory_point_layout,
-    twist_with_covariance_layout,
-    wrench_layout,
-)
-from ea_bag.constants import DEFAULT_CHUNK_SIZE, LIBRARY, ROSBAG2_METADATA_NAME, RUN_CONFIG_METADATA_NAME
-from ea_bag.errors import BagError, BagExistsError, BagNotWritableError, PayloadLayoutError
-from ea_bag.interfaces import message_definition, type_description_hash
-from ea_bag.read import (
-    BagContents,
-    bag_is_complete,
-    read_bag,
-    read_bag_metadata,
-    read_bag_once,
-    topic_message_counts,
-)
-from ea_bag.recover import recover_bag
-from ea_bag.write import DEFAULT_QOS_PROFILE, BagWriter
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the names, for type checkers and readers; at run time they load on first use (below)
+    from ea_bag.arrays import diagnostics_arrays, topic_arrays
+    from ea_bag.canonical import canonical_cdr
+    from ea_bag.codec import (
+        DIAGNOSTICS_TYPE,
+        FixedLayout,
+        clock_layout,
+        decode_diagnostics,
+        decode_diagnostics_many,
+        encode_diagnostics,
+        imu_layout,
+        odometry_layout,
+        pose_with_covariance_layout,
+        trajectory_point_layout,
+        twist_with_covariance_layout,
+        wrench_layout,
+    )
+    from ea_bag.constants import DEFAULT_CHUNK_SIZE, LIBRARY, ROSBAG2_METADATA_NAME, RUN_CONFIG_METADATA_NAME
+    from ea_bag.errors import BagError, BagExistsError, BagNotWritableError, PayloadLayoutError
+    from ea_bag.interfaces import message_definition, type_description_hash
+    from ea_bag.read import (
+        BagContents,
+        bag_is_complete,
+        read_bag,
+        read_bag_metadata,
+        read_bag_once,
+        topic_message_counts,
+    )
+    from ea_bag.recover import recover_bag
+    from ea_bag.write import DEFAULT_QOS_PROFILE, BagWriter
+
+#: Public name -> the module that defines it. Importing ``ea_bag`` (or one of its light modules, e.g.
+#: ``ea_bag.errors`` in every node) loads nothing else: mcap, zstandard and the codecs load when a name is used.
+_WHERE = {
+    "diagnostics_arrays": "ea_bag.arrays",
+    "topic_arrays": "ea_bag.arrays",
+    "canonical_cdr": "ea_bag.canonical",
+    "DIAGNOSTICS_TYPE": "ea_bag.codec",
+    "FixedLayout": "ea_bag.codec",
+    "clock_layout": "ea_bag.codec",
+    "decode_diagnostics": "ea_bag.codec",
+    "decode_diagnostics_many": "ea_bag.codec",
+    "encode_diagnostics": "ea_bag.codec",
+    "imu_layout": "ea_bag.codec",
+    "odometry_layout": "ea_bag.codec",
+    "pose_with_covariance_layout": "ea_bag.codec",
+    "trajectory_point_layout": "ea_bag.codec",
+    "twist_with_covariance_layout": "ea_bag.codec",
+    "wrench_layout": "ea_bag.codec",
+    "DEFAULT_CHUNK_SIZE": "ea_bag.constants",
+    "LIBRARY": "ea_bag.constants",
+    "ROSBAG2_METADATA_NAME": "ea_bag.constants",
+    "RUN_CONFIG_METADATA_NAME": "ea_bag.constants",
+    "BagError": "ea_bag.errors",
+    "BagExistsError": "ea_bag.errors",
+    "BagNotWritableError": "ea_bag.errors",
+    "PayloadLayoutError": "ea_bag.errors",
+    "message_definition": "ea_bag.interfaces",
+    "type_description_hash": "ea_bag.interfaces",
+    "BagContents": "ea_bag.read",
+    "bag_is_complete": "ea_bag.read",
+    "read_bag": "ea_bag.read",
+    "read_bag_metadata": "ea_bag.read",
+    "read_bag_once": "ea_bag.read",
+    "topic_message_counts": "ea_bag.read",
+    "recover_bag": "ea_bag.recover",
+    "DEFAULT_QOS_PROFILE": "ea_bag.write",
+    "BagWriter": "ea_bag.write",
+}
+
+
+def __getattr__(name: str) -> object:
+    """PEP 562: the public names load their module on first use."""
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'ea_bag' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",

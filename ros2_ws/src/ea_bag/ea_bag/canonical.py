@@ -12,10 +12,9 @@ same values, and identical messages give identical payloads.
 from __future__ import annotations
 
 import struct
-from typing import Any
 
 from ea_bag.errors import BagError, UnsupportedLayoutError
-from ea_bag.interfaces import FIXED, KIND_PRIMITIVE, KIND_STRING, SEQUENCE, _cdr_plan, _split_type
+from ea_bag.interfaces import FIXED, KIND_PRIMITIVE, KIND_STRING, SEQUENCE, CdrPlan, _cdr_plan, _split_type
 
 __all__ = ["canonical_cdr"]
 
@@ -23,14 +22,14 @@ _U32 = {True: struct.Struct("<I"), False: struct.Struct(">I")}
 
 
 def _cdr_walk(
-    plan: tuple[tuple[int, Any, int, int], ...],
+    plan: CdrPlan,
     body: memoryview,
     pos: int,
     pads: list[tuple[int, int]],
     u32: struct.Struct,
 ) -> int:
     """Walk ``body`` (CDR after the encapsulation header) from ``pos``; note padding spans; return the end."""
-    for kind, elem, arity, fixed in plan:
+    for kind, size, nested, arity, fixed in plan:
         if arity == SEQUENCE:
             aligned = (pos + 3) & ~3
             if aligned != pos:
@@ -42,10 +41,10 @@ def _cdr_walk(
         if count == 0:
             continue
         if kind == KIND_PRIMITIVE:
-            aligned = (pos + elem - 1) & ~(elem - 1)
+            aligned = (pos + size - 1) & ~(size - 1)
             if aligned != pos:
                 pads.append((pos, aligned))
-            pos = aligned + elem * count
+            pos = aligned + size * count
             if pos > len(body):
                 raise BagError("payload shorter than its type")
         elif kind == KIND_STRING:
@@ -59,7 +58,7 @@ def _cdr_walk(
                     raise BagError("payload shorter than its type")
         else:
             for _ in range(count):
-                pos = _cdr_walk(elem, body, pos, pads, u32)
+                pos = _cdr_walk(nested, body, pos, pads, u32)
     return pos
 
 

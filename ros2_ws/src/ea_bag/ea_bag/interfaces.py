@@ -24,7 +24,7 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import NamedTuple
 
 from ea_bag.errors import BagError, UnsupportedLayoutError
 
@@ -137,7 +137,7 @@ def message_definition(type_name: str) -> str:
 # --------------------------------------------------------------------------------------------------
 
 
-def _rihs01(type_description: Mapping[str, Any]) -> str:
+def _rihs01(type_description: Mapping[str, object]) -> str:
     """REP-2011 RIHS01 hash of a serialized TypeDescription (the ``type_description_msg`` JSON)."""
     hashable = json.loads(json.dumps(type_description))
     for td in [hashable["type_description"], *hashable["referenced_type_descriptions"]]:
@@ -332,19 +332,34 @@ def message_fields(type_name: str) -> tuple[FieldLayout, ...]:
     return _fields(pkg, name)
 
 
-def _plan_of(fields: tuple[FieldLayout, ...]) -> tuple[tuple[int, Any, int, int], ...]:
+class CdrStep(NamedTuple):
+    """One field of a :data:`CdrPlan`: its kind, the primitive's size in bytes (0 otherwise), the nested
+    message's plan (empty otherwise), its arity and fixed count (``T[N]``)."""
+
+    kind: int
+    size: int
+    nested: CdrPlan
+    arity: int
+    fixed: int
+
+
+CdrPlan = tuple[CdrStep, ...]
+"""The compact layout of a message the canonical-CDR walk follows, one :class:`CdrStep` per field."""
+
+
+def _plan_of(fields: tuple[FieldLayout, ...]) -> CdrPlan:
     plan = []
     for f in fields:
         if f.kind == KIND_WSTRING:
             raise UnsupportedLayoutError(f"field {f.name} is a wstring")
-        elem: Any = _plan_of(f.nested) if f.kind == KIND_MESSAGE else f.element_size
-        plan.append((f.kind, elem, f.arity, f.fixed_count))
+        nested = _plan_of(f.nested) if f.kind == KIND_MESSAGE else ()
+        plan.append(CdrStep(f.kind, f.element_size, nested, f.arity, f.fixed_count))
     return tuple(plan)
 
 
 @functools.cache
-def _cdr_plan(pkg: str, name: str) -> tuple[tuple[int, Any, int, int], ...]:
-    """Layout of a message: (kind, element size or nested plan, arity, fixed count) per field.
+def _cdr_plan(pkg: str, name: str) -> CdrPlan:
+    """Layout of a message: (kind, element size, nested plan, arity, fixed count) per field.
 
     Raises UnsupportedLayoutError for types containing a wstring.
     """

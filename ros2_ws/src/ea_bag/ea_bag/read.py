@@ -25,9 +25,10 @@ from typing import Any, BinaryIO
 import yaml
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema, Statistics
+from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Metadata, Schema, Statistics
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
@@ -51,6 +52,10 @@ _MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size  # 22: the payload follows
 #: (mcap's CRCValidationError is a ValueError), short header fields (struct.error), bad text
 #: (UnicodeDecodeError is a ValueError), our own chunk checks (BagError), a bad zstd frame.
 _UNREADABLE = (McapError, BagError, ValueError, struct.error, EOFError, zstandard.ZstdError)
+
+DecodedMessage = Any
+"""A message decoded by mcap-ros2-support (:func:`read_bag`): an instance of a class the decoder builds at run time
+from the bag's schema (attribute access like the rclpy message), so no static type can describe it."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -411,15 +416,16 @@ def topic_message_counts(bag_dir: Path | str) -> dict[str, int]:
 # --------------------------------------------------------------------------------------------------
 
 
-def _decoder_factories() -> list[Any]:
-    from mcap_ros2.decoder import DecoderFactory
+def _decoder_factories() -> list[McapDecoderFactory]:
+    """mcap-ros2-support's decoder of ros2msg/cdr messages."""
+    from mcap_ros2.decoder import DecoderFactory  # ~35 ms to import, and only read_bag decodes messages
 
     return [DecoderFactory()]
 
 
 def read_bag(
     bag_dir: Path | str, *, tolerate_truncation: bool = False, topics: Iterable[str] | None = None
-) -> Iterator[tuple[str, str, int, Any]]:
+) -> Iterator[tuple[str, str, int, DecodedMessage]]:
     """Yield ``(topic, type_name, log_time_ns, message)`` for every message, in log-time order.
 
     ``topics`` restricts the read to those topics; the others are not even decoded (decoding is
@@ -458,7 +464,7 @@ def read_bag(
                     yield channel.topic, schema.name if schema else "", message.log_time, decoded
 
 
-def _scan_records(stream: BinaryIO) -> Iterator[Any]:
+def _scan_records(stream: BinaryIO) -> Iterator[McapRecord]:
     """All records in file order (chunks opened, CRCs checked), stopping at the first unreadable one."""
     records = StreamReader(stream, validate_crcs=True).records
     while True:

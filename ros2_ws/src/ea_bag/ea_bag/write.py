@@ -12,13 +12,14 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import operator
 import os
 import re
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, cast
+from typing import IO, SupportsIndex, SupportsInt, cast
 
 import yaml
 from mcap.records import Channel, Message, Schema
@@ -37,26 +38,41 @@ from ea_bag.constants import (
 )
 from ea_bag.errors import BagError, BagExistsError, BagNotWritableError, UnsupportedLayoutError
 from ea_bag.interfaces import _cdr_plan, _split_type, message_definition, type_description_hash
+from ea_bag.metadata import (
+    BagMetadata,
+    Duration,
+    FileInformation,
+    MetadataFile,
+    QosProfile,
+    QosTime,
+    StartingTime,
+    TopicMetadata,
+    TopicWithMessageCount,
+)
 
 __all__ = ["DEFAULT_QOS_PROFILE", "BagWriter"]
 
 # rosbag2 writes an empty bag's start time as time_point::max().
 _EMPTY_BAG_START_NS = 2**63 - 1
-_INFINITE_TIME = {"sec": 9223372036, "nsec": 854775807}  # RMW_DURATION_INFINITE as rosbag2 dumps it
+_INFINITE_TIME = QosTime(sec=9223372036, nsec=854775807)  # RMW_DURATION_INFINITE as rosbag2 dumps it
 
 #: The offer rosbag2 records for a publisher with rclpy's default QoS (as reported by the graph:
 #: history/depth are not part of an offer, hence ``unknown``/0).
-DEFAULT_QOS_PROFILE: dict[str, Any] = {
-    "history": "unknown",
-    "depth": 0,
-    "reliability": "reliable",
-    "durability": "volatile",
-    "deadline": dict(_INFINITE_TIME),
-    "lifespan": dict(_INFINITE_TIME),
-    "liveliness": "automatic",
-    "liveliness_lease_duration": dict(_INFINITE_TIME),
-    "avoid_ros_namespace_conventions": False,
-}
+DEFAULT_QOS_PROFILE = QosProfile(
+    history="unknown",
+    depth=0,
+    reliability="reliable",
+    durability="volatile",
+    deadline=_INFINITE_TIME.copy(),
+    lifespan=_INFINITE_TIME.copy(),
+    liveliness="automatic",
+    liveliness_lease_duration=_INFINITE_TIME.copy(),
+    avoid_ros_namespace_conventions=False,
+)
+
+QosOffer = Mapping[str, object]
+"""A QoS offer as a caller gives it: any of the keys of :data:`DEFAULT_QOS_PROFILE` (policies by rmw name or as
+enums, durations as ``{sec, nsec}``, nanoseconds or ``'infinite'``)."""
 _QOS_POLICY_VALUES = {
     "history": ("system_default", "keep_last", "keep_all", "unknown"),
     "reliability": ("system_default", "reliable", "best_effort", "unknown", "best_available"),
@@ -73,7 +89,7 @@ _QOS_TIME_KEYS = ("deadline", "lifespan", "liveliness_lease_duration")
 _PLAIN_RE = re.compile(r"^[A-Za-z0-9_./+-](?:[A-Za-z0-9_./+ -]*[A-Za-z0-9_./+-])?$")
 
 
-def _yaml_scalar(value: Any) -> str:
+def _yaml_scalar(value: object) -> str:
     """A scalar as yaml-cpp emits it: plain when it reads back as the same string, else double-quoted."""
     if value is None:
         return "~"
@@ -93,7 +109,7 @@ def _yaml_scalar(value: Any) -> str:
     return json.dumps(text, ensure_ascii=True)
 
 
-def _yaml_lines(value: Any, indent: int) -> list[str]:
+def _yaml_lines(value: Mapping[str, object] | Sequence[object], indent: int) -> list[str]:
     """Block-style lines of a mapping or sequence at ``indent`` spaces."""
     pad = " " * indent
     lines: list[str] = []
@@ -123,7 +139,7 @@ def _yaml_lines(value: Any, indent: int) -> list[str]:
     return lines
 
 
-def _yaml_dump(value: Any) -> str:
+def _yaml_dump(value: Mapping[str, object] | Sequence[object]) -> str:
     """Like ``YAML::Dump`` of yaml-cpp: block style, no trailing newline."""
     if isinstance(value, Mapping | list | tuple) and len(value) == 0:
         return "{}" if isinstance(value, Mapping) else "[]"
@@ -135,39 +151,52 @@ def _yaml_dump(value: Any) -> str:
 # --------------------------------------------------------------------------------------------------
 
 
-def _qos_time(key: str, value: Any) -> dict[str, int]:
+def _qos_time(key: str, value: object) -> QosTime:
     """A QoS duration as ``{sec, nsec}`` from ``{sec, nsec}``, nanoseconds or ``'infinite'``."""
     if isinstance(value, str) and value.lower() in ("infinite", "inf"):
-        return dict(_INFINITE_TIME)
+        return _INFINITE_TIME.copy()
     if isinstance(value, Mapping):
-        return {"sec": int(value["sec"]), "nsec": int(value["nsec"])}
+        return QosTime(sec=int(value["sec"]), nsec=int(value["nsec"]))
     if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
-        return {"sec": value // 1_000_000_000, "nsec": value % 1_000_000_000}
+        return QosTime(sec=value // 1_000_000_000, nsec=value % 1_000_000_000)
     raise BagError(f"QoS {key}: expected {{sec, nsec}}, nanoseconds or 'infinite', got {value!r}")
 
 
-def _normalize_qos(profile: Mapping[str, Any]) -> dict[str, Any]:
-    """A full offer (every key of DEFAULT_QOS_PROFILE) from a partial one; policy names lower-case."""
+def _qos_policy(key: str, value: object) -> str:
+    """A QoS policy by its rmw name, lower-case, from a name or an enum member (rclpy's policies)."""
+    text = str(getattr(value, "name", value)).lower()
+    if text not in _QOS_POLICY_VALUES[key]:
+        raise BagError(f"QoS {key}: {value!r} is not one of {_QOS_POLICY_VALUES[key]}")
+    return text
+
+
+def _qos_depth(value: object) -> int:
+    """A QoS history depth as an integer."""
+    if isinstance(value, str | SupportsInt):
+        return int(value)
+    raise BagError(f"QoS depth: expected an integer, got {value!r}")
+
+
+def _normalize_qos(profile: QosOffer) -> QosProfile:
+    """A full offer (every key of DEFAULT_QOS_PROFILE, in its order) from a partial one; policy names lower-case."""
     unknown = set(profile) - set(DEFAULT_QOS_PROFILE)
     if unknown:
         raise BagError(f"unknown QoS keys {sorted(unknown)}; known: {list(DEFAULT_QOS_PROFILE)}")
-    out = {key: (dict(val) if isinstance(val, dict) else val) for key, val in DEFAULT_QOS_PROFILE.items()}
-    for key, val in profile.items():
-        if key in _QOS_POLICY_VALUES:
-            text = str(getattr(val, "name", val)).lower()
-            if text not in _QOS_POLICY_VALUES[key]:
-                raise BagError(f"QoS {key}: {val!r} is not one of {_QOS_POLICY_VALUES[key]}")
-            out[key] = text
-        elif key in _QOS_TIME_KEYS:
-            out[key] = _qos_time(key, val)
-        elif key == "depth":
-            out[key] = int(val)
-        else:
-            out[key] = bool(val)
-    return out
+    merged: dict[str, object] = {**DEFAULT_QOS_PROFILE, **profile}
+    return QosProfile(
+        history=_qos_policy("history", merged["history"]),
+        depth=_qos_depth(merged["depth"]),
+        reliability=_qos_policy("reliability", merged["reliability"]),
+        durability=_qos_policy("durability", merged["durability"]),
+        deadline=_qos_time("deadline", merged["deadline"]),
+        lifespan=_qos_time("lifespan", merged["lifespan"]),
+        liveliness=_qos_policy("liveliness", merged["liveliness"]),
+        liveliness_lease_duration=_qos_time("liveliness_lease_duration", merged["liveliness_lease_duration"]),
+        avoid_ros_namespace_conventions=bool(merged["avoid_ros_namespace_conventions"]),
+    )
 
 
-def _qos_profiles(qos_profile: Mapping[str, Any] | Sequence[Mapping[str, Any]] | None) -> list[dict[str, Any]]:
+def _qos_profiles(qos_profile: QosOffer | Sequence[QosOffer] | None) -> list[QosProfile]:
     """The list of offers recorded for a topic (one per publisher; rclpy's default offer if None)."""
     if qos_profile is None:
         return [_normalize_qos({})]
@@ -217,7 +246,7 @@ class _Topic:
     name: str
     type_name: str
     channel_id: int
-    qos: list[dict[str, Any]]
+    qos: list[QosProfile]
     type_hash: str
     canonicalize: bool = False  # walk payloads through canonical_cdr
     canonical_bytes: bool = False  # bytes written to this topic are canonical already: no walk
@@ -236,7 +265,7 @@ def _check_str_map(what: str, data: Mapping[str, str] | None) -> dict[str, str]:
     return {k: data[k] for k in sorted(data)}
 
 
-def _message_type_name(message: Any) -> str:
+def _message_type_name(message: object) -> str:
     """``pkg/msg/Type`` of an rclpy message object (from its class's module)."""
     cls = type(message)
     parts = cls.__module__.split(".")
@@ -257,14 +286,14 @@ class _Stats:
         self.end = log_time if self.end is None else max(self.end, log_time)
 
 
-def _check_time(what: str, value: Any) -> int:
+def _check_time(what: str, value: object) -> int:
     """An integer number of nanoseconds in [0, 2**64); TypeError/ValueError naming ``what`` otherwise."""
-    if isinstance(value, bool) or not hasattr(value, "__index__"):
+    if isinstance(value, bool) or not isinstance(value, SupportsIndex):
         raise TypeError(f"{what} must be an integer number of nanoseconds, got {value!r}")
-    value = int(value)
-    if not 0 <= value < 2**64:
-        raise ValueError(f"{what} must be in [0, 2**64), got {value}")
-    return value
+    nanoseconds = operator.index(value)
+    if not 0 <= nanoseconds < 2**64:
+        raise ValueError(f"{what} must be in [0, 2**64), got {nanoseconds}")
+    return nanoseconds
 
 
 class BagWriter:
@@ -332,7 +361,8 @@ class BagWriter:
             self._undo_dir(created_dir)
             raise BagNotWritableError(f"cannot create {self._mcap_path}: {err.strerror or err}") from err
         self._sink = _UnbufferedSink(raw, fsync)
-        self._writer = Writer(cast(IO[Any], self._sink), chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        # mcap writes through the file protocol it uses (write, tell, flush), which the sink implements
+        self._writer = Writer(cast(IO[bytes], self._sink), chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._lock = threading.RLock()
         self._topics: dict[str, _Topic] = {}
         self._schemas: dict[str, int] = {}
@@ -383,7 +413,7 @@ class BagWriter:
         self,
         name: str,
         type_name: str,
-        qos_profile: Mapping[str, Any] | Sequence[Mapping[str, Any]] | None = None,
+        qos_profile: QosOffer | Sequence[QosOffer] | None = None,
         *,
         canonical: bool = False,
     ) -> None:
@@ -441,11 +471,11 @@ class BagWriter:
             schema_id = self._writer.register_schema(name=schema.name, encoding=schema.encoding, data=schema.data)
             self._schemas[type_name] = schema_id
         try:
-            qos = yaml.safe_load(channel.metadata.get("offered_qos_profiles", "")) or []
+            loaded = yaml.safe_load(channel.metadata.get("offered_qos_profiles", "")) or []
         except yaml.YAMLError:
-            qos = []
-        if not isinstance(qos, list):
-            qos = []
+            loaded = []
+        # the offers as the recorded file holds them (written by rosbag2 or by this writer): copied as they are
+        qos = cast(list[QosProfile], loaded if isinstance(loaded, list) else [])
         channel_id = self._writer.register_channel(
             topic=channel.topic,
             message_encoding=channel.message_encoding,
@@ -459,7 +489,7 @@ class BagWriter:
     def write(
         self,
         topic: str,
-        message_or_bytes: Any,
+        message_or_bytes: object,
         log_time_ns: int,
         publish_time_ns: int | None = None,
     ) -> None:
@@ -528,44 +558,44 @@ class BagWriter:
             self._writer.flush()
 
     # -- metadata -----------------------------------------------------------------------------------
-    def _bag_metadata(self) -> dict[str, Any]:
+    def _bag_metadata(self) -> BagMetadata:
         """The rosbag2_bagfile_information mapping (version 9) of what was written so far."""
         stats = self._stats
         start = stats.start if stats.start is not None else _EMPTY_BAG_START_NS
         duration = (stats.end - stats.start) if stats.start is not None and stats.end is not None else 0
-        return {
-            "version": METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": stats.count,
-            "topics_with_message_count": [
-                {
-                    "topic_metadata": {
-                        "name": t.name,
-                        "type": t.type_name,
-                        "serialization_format": MESSAGE_ENCODING,
-                        "offered_qos_profiles": t.qos,
-                        "type_description_hash": t.type_hash,
-                    },
-                    "message_count": t.count,
-                }
+        return BagMetadata(
+            version=METADATA_VERSION,
+            storage_identifier="mcap",
+            duration=Duration(nanoseconds=duration),
+            starting_time=StartingTime(nanoseconds_since_epoch=start),
+            message_count=stats.count,
+            topics_with_message_count=[
+                TopicWithMessageCount(
+                    topic_metadata=TopicMetadata(
+                        name=t.name,
+                        type=t.type_name,
+                        serialization_format=MESSAGE_ENCODING,
+                        offered_qos_profiles=t.qos,
+                        type_description_hash=t.type_hash,
+                    ),
+                    message_count=t.count,
+                )
                 for t in self._topics.values()
             ],
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [self._mcap_name],
-            "files": [
-                {
-                    "path": self._mcap_name,
-                    "starting_time": {"nanoseconds_since_epoch": start},
-                    "duration": {"nanoseconds": duration},
-                    "message_count": stats.count,
-                }
+            compression_format="",
+            compression_mode="",
+            relative_file_paths=[self._mcap_name],
+            files=[
+                FileInformation(
+                    path=self._mcap_name,
+                    starting_time=StartingTime(nanoseconds_since_epoch=start),
+                    duration=Duration(nanoseconds=duration),
+                    message_count=stats.count,
+                )
             ],
-            "custom_data": self._custom_data or None,
-            "ros_distro": ROS_DISTRO,
-        }
+            custom_data=self._custom_data or None,
+            ros_distro=ROS_DISTRO,
+        )
 
     def _write_rosbag2_record(self) -> None:
         self._writer.add_metadata(ROSBAG2_METADATA_NAME, {"serialized_metadata": _yaml_dump(self._bag_metadata())})
@@ -581,7 +611,7 @@ class BagWriter:
                 self._writer.finish()
             finally:
                 self._sink.close()
-            text = _yaml_dump({"rosbag2_bagfile_information": self._bag_metadata()})
+            text = _yaml_dump(MetadataFile(rosbag2_bagfile_information=self._bag_metadata()))
             tmp = self._dir / ".metadata.yaml.tmp"
             tmp.write_text(text, encoding="utf-8")
             os.replace(tmp, self._dir / "metadata.yaml")

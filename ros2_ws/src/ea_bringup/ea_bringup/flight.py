@@ -88,7 +88,7 @@ def fly(
             last_report[0] = now
             progress(Progress(k, total, now - start, 0, 0.0, sim_s=k * config.settings.dt))
 
-    from ea_bringup.closed_loop import run_closed_loop
+    from ea_bringup.closed_loop import run_closed_loop  # core only: a graph's supervisor needs no component
 
     target = None if out_dir is None else check_output_dir(out_dir)
     record = run_closed_loop(config, None, mode_schedule, progress=report)
@@ -104,6 +104,6 @@ def fly(
 
 
 def _revision() -> str:
-    from ea_bag.provenance import git_revision
+    from ea_bag.provenance import git_revision  # core flights only (a graph's recorder stamps its own bag)
 
     return git_revision()

@@ -37,7 +37,7 @@ def start_bridge(port: int, host: str, domain_id: int, namespace: str, out_dir: 
     with open(log, "wb") as handle:
         process = subprocess.Popen(cmd, env=child_environment(domain_id), stdin=subprocess.DEVNULL, stdout=handle,
                                    stderr=subprocess.STDOUT, start_new_session=True)
-    from ea_bringup.foxglove_node import exposure_warning
+    from ea_bringup.foxglove_node import exposure_warning  # imports rclpy and the bridge: only with --foxglove
 
     warning = exposure_warning(host, port)
     if warning:

@@ -85,6 +85,7 @@ from ea_bag import message_definition
 from ea_ros.node_support import spin, spin_node
 from ea_ros.topics import PARAMETER_EVENTS, TOPICS
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -313,8 +314,6 @@ class FoxgloveBridgeNode(Node):
 
     def run(self, executor: Any) -> int:
         """Spin until SIGINT/SIGTERM (ea_ros.node_support.spin ends the loop between callbacks), then 0."""
-        from rclpy.executors import ExternalShutdownException
-
         try:
             while self.context.ok():
                 self.follow_watchers()

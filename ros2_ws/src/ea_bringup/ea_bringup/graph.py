@@ -21,6 +21,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -31,6 +32,8 @@ from ea_flight.flight_config import FlightConfig, params_file_text
 from ea_model.timing import StateSource
 from ea_ros.protocol import Progress, parse_progress
 from ea_ros.topics import SIM_TIME_ROLES, Role, controller_inputs, expected_subscribers
+
+from ea_bringup.warmup import ensure_warm
 
 NODE_MODULES = {
     Role.RECORDER: "ea_bringup.recorder_node",
@@ -82,11 +85,40 @@ def node_command(role: Role, params_file: Path, expected: Mapping[str, int], ext
     return cmd
 
 
-FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- Written by ea_bringup.graph: a short heartbeat period, so that wait_for_all_acked at the end of a
-     run returns within ~20 ms instead of at the next default (3 s) heartbeat. Nothing else changes. -->
+#: Start-up discovery: each participant of the graph announces itself every DISCOVERY_ANNOUNCEMENT_S for its
+#: first DISCOVERY_ANNOUNCEMENTS announcements (Fast DDS default: 5 every 100 ms, then one every 3 s). A
+#: participant already up does not answer a newcomer's announcements at once: a node created after the others'
+#: first half second (one still importing or loading its kernels) learnt of them only at their next periodic
+#: announcement, 0.9-1.1 s later in about every other trial with two processes and up to 3 s in a loaded graph
+#: (its /parameter_events gate waited for the recorder that long); with these, within one period (≤ 0.1 s).
+#: 10 s covers a start-up on a loaded machine; the cost is ~10 small packets per second per participant, on
+#: loopback only, for those 10 s.
+DISCOVERY_ANNOUNCEMENT_S = 0.1
+DISCOVERY_ANNOUNCEMENTS = 100
+
+FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- Written by ea_bringup.graph.
+     Participants: frequent discovery announcements during start-up only (the first
+     {DISCOVERY_ANNOUNCEMENTS} every {DISCOVERY_ANNOUNCEMENT_S * 1e3:g} ms), so that a node that joins late is
+     discovered within one period instead of at the others' next announcement (up to seconds later).
+     Writers: a short heartbeat period, so that wait_for_all_acked at the end of a run returns within
+     ~20 ms instead of at the next default (3 s) heartbeat.
+     Nothing else changes: locators, transports and the LOCALHOST discovery range stay as rmw_fastrtps
+     sets them. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <participant profile_name="ea_default_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>{DISCOVERY_ANNOUNCEMENTS}</count>
+              <period><sec>0</sec><nanosec>{round(DISCOVERY_ANNOUNCEMENT_S * 1e9)}</nanosec></period>
+            </initialAnnouncements>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <data_writer profile_name="ea_default_writer" is_default_profile="true">
       <times><heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod></times>
     </data_writer>
@@ -212,8 +244,6 @@ def run_graph(
     if unknown:
         raise ValueError(f"unknown node(s) {unknown}; known: {', '.join(NODE_MODULES)}")
     out_dir = check_output_dir(out_dir)
-    from ea_bringup.warmup import ensure_warm
-
     ensure_warm()  # every node loads the compiled kernels instead of compiling them at once
     (out_dir / "logs").mkdir(exist_ok=True)
     bag_dir = out_dir / "bag"
@@ -297,8 +327,6 @@ def _raise_interrupt(signum: int, _frame: Any) -> None:
 def _install_termination_handlers() -> dict[int, Any]:
     """SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt (stop every child) while run_graph runs (main thread
     only), whatever handler the caller had (a script's quiet early exit, or SIGINT ignored by a parent)."""
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         return {}
     return {sig: signal.signal(sig, _raise_interrupt) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}

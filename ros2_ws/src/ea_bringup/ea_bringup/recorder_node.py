@@ -26,7 +26,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, cast
+from typing import cast
 
 from ea_bag import BagWriter
 from ea_bag.provenance import git_revision
@@ -44,6 +44,7 @@ from ea_ros.node_support import (
 from ea_ros.protocol import Manifest, decode_manifest, layouts
 from ea_ros.topics import CLOCK, SIM_STEP, TOPICS, Qos, Role, Topic, published_by
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import Executor
 from rclpy.node import Node
 
 BAG_SCHEMA_VERSION = 2
@@ -160,7 +161,7 @@ class RecorderNode(Node):
         return sum(1 for info in self.get_publishers_info_by_topic("/rosout") if info.node_namespace == namespace
                    and info.node_name in GRAPH_NODE_NAMES and info.node_name != name)
 
-    def _take(self, executor: Any, timeout_s: float) -> None:
+    def _take(self, executor: Executor, timeout_s: float) -> None:
         """Take what is pending: lockstep by spinning (callbacks); real time by polling the inputs node, then
         serving the executor (parameter services)."""
         if self.real_time:
@@ -177,7 +178,8 @@ class RecorderNode(Node):
             self.inputs_node = None
         super().destroy_node()
 
-    def run(self, executor: Any) -> int:
+    def run(self, executor: Executor) -> int:
+        """Record until the done manifest, drain the others' last messages, close the bag; 1 if any is missing."""
         # real time: off the critical path, the recorder wakes 100 times a second and takes everything pending at
         # once, instead of once per message (thousands of wake-ups a second)
         while self.done is None:

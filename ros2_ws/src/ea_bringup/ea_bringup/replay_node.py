@@ -14,9 +14,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-from typing import Any
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_controller.config import ControllerConfig
 from ea_estimator.config import EstimatorConfig
@@ -24,11 +22,13 @@ from ea_model.config import FieldSpecs, field_specs, from_params
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import RunSettings
+from ea_ros.lockstep import Need
 from ea_ros.node_support import FlightNode, spin_node
 from ea_ros.protocol import encode_manifest
 from ea_ros.topics import CLOCK, CMD, IMU, ODOM, POSITION, SIM_STEP, VELOCITY, Topic
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.executors import Executor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
@@ -60,74 +60,65 @@ class ReplayNode(FlightNode):
         super().__init__("ea_replay", {"": RunSettings, "sim.": PlantConfig, "sensors.": SensorsConfig},
                          {**periods, **REPLAY_PARAMETERS})
         flat, src = self.flat, self.source
-        if not flat["source_bag"]:
+        source_bag = self.parameter("source_bag", str)
+        if not source_bag:
             raise RuntimeError("ea_replay: parameter source_bag is required")
-        self.lookahead = int(flat["lookahead"])
+        self.lookahead = self.parameter("lookahead", int)
         if not 1 <= self.lookahead <= MAX_LOOKAHEAD:
             raise RuntimeError(f"ea_replay: parameter lookahead = {self.lookahead}: allowed 1..{MAX_LOOKAHEAD}")
-        self.estimation_period = int(flat["estimator.period_steps"])
+        self.estimation_period = self.parameter("estimator.period_steps", int)
         schedule = flight_schedule(from_params(SensorsConfig, flat, "sensors.", src),
                                    from_params(PlantConfig, flat, "sim.", src), self.dt)
-        topics = replay_topics(list(flat["topics"]))
-        self.plan = plan_replay(flat["source_bag"], topics, dt=self.dt, schedule=schedule,
-                                control_period=int(flat["controller.period_steps"]))
+        topics = replay_topics([str(topic) for topic in self.parameter("topics", list)])
+        self.plan = plan_replay(source_bag, topics, dt=self.dt, schedule=schedule,
+                                control_period=self.parameter("controller.period_steps", int))
         n = self.plan.step_count
         self.last_estimate = (n - 1) - (n - 1) % self.estimation_period if n else None
         self.advertise(CLOCK, Clock)
         for topic in topics:
             self.advertise(TOPIC_OF[topic], MESSAGE_TYPES[topic])
         self.advertise(SIM_STEP, DiagnosticArray)
-        self.odom_steps: set[int] = set()
-        self.listen(ODOM, Odometry, None, self._on_odom)  # paced on arrival, whatever the estimate holds
-        self.next_step = 0
-        self.manifest_sent = False
+        self.odom = self.listen(ODOM, Odometry, None, watermark=True)  # paced on arrival, whatever it holds
         done = dataclasses.replace(self.plan.manifest, counts=dict(self.plan.counts), late_steps=0, max_lag_s=0.0,
                                    real_time=False)
         self.done_payload = encode_manifest(done, self.dt)
         self.topics = topics
+        # steps 0 .. len - 1 send the recorded steps, the last one the done manifest
+        self.follow(self._step, self._needs, end=len(self.plan.steps) + 1, follows_manifest=False)
 
     def _gate(self, k: int) -> int | None:
-        """The odom step that must have arrived before step k is sent (None: none)."""
+        """The odom step that must have arrived before step k is sent (None: none); after the last step, before the
+        done manifest: the last estimate."""
+        if k >= len(self.plan.steps):
+            return self.last_estimate
         j = k - self.lookahead
         if j < 0:
             return None
         return j - j % self.estimation_period
 
-    def _on_odom(self, k: int, _values: np.ndarray) -> None:
-        self.odom_steps.add(k)
-        self._advance()
+    def _needs(self, k: int) -> list[Need]:
+        gate = self._gate(k)
+        return [] if gate is None else [(self.odom, gate)]
 
-    def _advance(self) -> None:
-        if not self.ready:
-            return
-        steps = self.plan.steps
-        while self.next_step < len(steps):
-            gate = self._gate(self.next_step)
-            if gate is not None and gate not in self.odom_steps:
-                return
-            for topic, payload in steps[self.next_step]:
+    def _step(self, k: int, _last: int) -> str:
+        """Send the recorded messages of step k (after the last step: the done manifest)."""
+        if k < len(self.plan.steps):
+            for topic, payload in self.plan.steps[k]:
                 self.send(TOPIC_OF[topic], payload)
-            self.next_step += 1
-            self.last_progress = time.monotonic()
-        if not self.manifest_sent and (self.last_estimate is None or self.last_estimate in self.odom_steps):
+        else:
             self.send(SIM_STEP, self.done_payload)
-            self.manifest_sent = True
-            self.last_progress = time.monotonic()
+        return ""
 
-    def waiting_for(self) -> str:
-        """What the replay waits for (for the timeout message)."""
-        gate = self._gate(self.next_step) if self.next_step < len(self.plan.steps) else self.last_estimate
-        return f"odom(step {gate}) from ea_estimator"
-
-    def run(self, executor: Any) -> None:
+    def run(self, executor: Executor) -> None:
+        """Replay every step and the done manifest, then the final log line."""
         if self.real_time:
             raise RuntimeError("ea_replay: a replay runs in lockstep only (real_time:=false)")
         start = time.monotonic()
         self.get_logger().info(f"replaying {self.plan.step_count} steps of clock, {', '.join(self.topics)}")
-        self.serve(executor, lambda: self.manifest_sent, self.waiting_for)
+        self.serve(executor)
         self.finish(executor, f"done: {self.plan.step_count} steps replayed in {time.monotonic() - start:.2f} s "
                     f"({', '.join(f'{t}={n}' for t, n in self.plan.counts.items())}); odom received "
-                    f"{len(self.odom_steps)}")
+                    f"{self.guard.accepted[ODOM.name]}")
 
 
 def main(args: list[str] | None = None) -> int:

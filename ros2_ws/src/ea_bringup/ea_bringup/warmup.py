@@ -19,12 +19,12 @@ from ea_model.jit import WARM_MARKER, cache_directory, kernels_warm
 def warm_kernels() -> float:
     """Compile (or load) every hot kernel; returns the seconds it took."""
     start = time.monotonic()
-    import numpy as np
-    from ea_flight.flight_config import flight_config
-    from ea_ros.protocol import layouts
-    from ea_ros.validation import validate
+    import numpy as np  # the stack: only in the warm-up process
+    from ea_flight.flight_config import flight_config  # the stack: only in the warm-up process
+    from ea_ros.protocol import layouts  # the stack: only in the warm-up process
+    from ea_ros.validation import validate  # the stack: only in the warm-up process
 
-    from ea_bringup.closed_loop import run_closed_loop
+    from ea_bringup.closed_loop import run_closed_loop  # the stack: only in the warm-up process
 
     for preset, mode in (("paper_text", "ea"), ("paper_code", "baseline")):
         run_closed_loop(flight_config(preset, {"controller.mode": mode}), 0.02)
@@ -41,10 +41,10 @@ def warm_kernels() -> float:
 
 def _warm_real_time_batch() -> None:
     """The estimator's catch-up kernel (real time only: no lockstep flight calls it)."""
-    import numpy as np
-    from ea_estimator.catch_up import StepBatch
-    from ea_estimator.ekf import Estimator
-    from ea_flight.flight_config import flight_config
+    import numpy as np  # the stack: only in the warm-up process
+    from ea_estimator.catch_up import StepBatch  # the stack: only in the warm-up process
+    from ea_estimator.ekf import Estimator  # the stack: only in the warm-up process
+    from ea_flight.flight_config import flight_config  # the stack: only in the warm-up process
 
     config = flight_config("paper_text", {})
     estimator = Estimator(config.settings.dt, config.vehicle, config.estimator, config.initial)

@@ -294,8 +294,8 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Install
     # What ROS users do: copy the packages (only ros2_ws/src) into a workspace of their own and build there;
     # nothing outside the packages (the repository's config/, scripts/, README) comes along.
     workspace_src = base / "ws" / "src"
-    shutil.copytree(SRC, workspace_src, symlinks=False,
-                    ignore=shutil.ignore_patterns("__pycache__", "*.egg-info", "build", "install", "log", ".pytest_cache"))
+    skipped = shutil.ignore_patterns("__pycache__", "*.egg-info", "build", "install", "log", ".pytest_cache")
+    shutil.copytree(SRC, workspace_src, symlinks=False, ignore=skipped)
     cmd = [str(colcon), "--log-base", str(base / "log"), "build", "--base-paths", str(workspace_src),
            "--build-base", str(base / "build"), "--install-base", str(base / "install"),
            "--event-handlers", "desktop_notification-", "status-", "terminal_title-"]

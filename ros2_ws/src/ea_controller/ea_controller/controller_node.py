@@ -10,20 +10,19 @@ request and the first step it applies to; it also shows in /parameter_events and
 of the diagnostics. With a sensor-based ẋ̂ (controller.xdot_source = sensor) the node also takes every
 imu message and feeds the controller's low-pass filter step by step, in stamp order, before each control
 step (which samples a step holds comes from the shared sensor schedule, as in the estimator). In real
-time the node catches up instead of queueing: it takes every pending message, then computes a command
-only for the newest (odom, reference) pair; the control steps behind it are skipped and counted.
+time (ea_ros.lockstep, catch-up NEWEST) the node computes a command only for its newest complete (odom,
+reference) pair; the control steps behind it are skipped and counted; an imu sample not in by then is not
+waited for.
 """
 
 from __future__ import annotations
 
 import sys
-import time
-from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import field_specs, from_params
-from ea_model.mixer import WRENCH_SIZE
+from ea_model.mixer import WRENCH_SIZE, WRENCH_THRUST, WRENCH_TORQUE
 from ea_model.params import VehicleParams
 from ea_model.plant_config import PlantConfig
 from ea_model.sensor_schedule import sensor_schedule
@@ -31,12 +30,14 @@ from ea_model.sensor_suite import SensorsConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
 from ea_model.settings import InitialConditions
 from ea_model.timing import StateSource
+from ea_ros.lockstep import CatchUp, Need, Policy
 from ea_ros.node_support import FlightNode, spin_node
-from ea_ros.protocol import decode_manifest, stamp_of_step
-from ea_ros.topics import CMD, CONTROLLER_DIAGNOSTICS, GROUND_TRUTH, IMU, ODOM, REFERENCE, SIM_STEP
+from ea_ros.protocol import stamp_of_step
+from ea_ros.topics import CMD, CONTROLLER_DIAGNOSTICS, GROUND_TRUTH, IMU, ODOM, REFERENCE
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import Executor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -57,35 +58,26 @@ class ControllerNode(FlightNode):
         flat, src = self.flat, self.source
         self.config = from_params(ControllerConfig, flat, "controller.", src)
         plant = from_params(PlantConfig, flat, "sim.", src)
-        self.steps = round(plant.duration_s / self.dt)
-        self.sensor_based = self.config.xdot_source == XdotSource.SENSOR
-        self.flies_on_truth = self.config.state_source == StateSource.TRUTH
+        steps = round(plant.duration_s / self.dt)
+        self.period = self.config.period_steps
         self.schedule = (sensor_schedule(from_params(SensorsConfig, flat, "sensors.", src), plant.faults, self.dt,
-                                         self.steps + 1) if self.sensor_based else None)
+                                         steps + 1) if self.config.xdot_source == XdotSource.SENSOR else None)
         self.controller = Controller(self.dt, from_params(VehicleParams, flat, "vehicle.", src), self.config,
                                      from_params(InitialConditions, flat, "initial.", src))
-        self.period = self.config.period_steps
-        self.odom: dict[int, np.ndarray] = {}
-        self.refs: dict[int, np.ndarray] = {}
-        self.truth: dict[int, np.ndarray] = {}
-        self.imu: dict[int, np.ndarray] = {}
-        self.k = 0  # next control instant
         self.observed = 0  # next physics step whose imu sample the filter takes (sensor-based ẋ̂)
-        self.done_steps: int | None = None
         self.switches: list[tuple[int, Mode]] = []  # (first step in the new mode, mode)
-        self.skipped = 0  # real time: control steps not computed (a newer estimate had arrived)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._wrench = np.zeros(WRENCH_SIZE)
         self.advertise(CMD, WrenchStamped)
         self.advertise(CONTROLLER_DIAGNOSTICS, DiagnosticArray)
-        self.listen(ODOM, Odometry, "odometry", self._on_odom)
-        self.listen(REFERENCE, MultiDOFJointTrajectory, "setpoint", self._on_reference)
-        self.listen(SIM_STEP, DiagnosticArray, None, self._on_manifest)
-        if self.sensor_based:
-            self.listen(IMU, Imu, "imu", self._on_imu)
-        if self.flies_on_truth:
-            self.listen(GROUND_TRUTH, Odometry, "truth", self._on_truth)
-        self._wrench = np.zeros(WRENCH_SIZE)
-        self._templates: dict[str, bytes] = {}
+        # lockstep: nothing arrives more than a control period ahead of the step it belongs to
+        self.odom = self.listen(ODOM, Odometry, "odometry", slack=self.period, every=self.period)
+        self.refs = self.listen(REFERENCE, MultiDOFJointTrajectory, "setpoint")
+        self.imu = (self.listen(IMU, Imu, "imu", slack=self.period, policy=Policy.HELD)
+                    if self.schedule is not None else None)
+        self.truth = (self.listen(GROUND_TRUTH, Odometry, "truth", slack=self.period, every=self.period)
+                      if self.config.state_source == StateSource.TRUTH else None)
+        self.follow(self._step, self._needs, end=steps, stride=self.period, catch_up=CatchUp.NEWEST)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Only ``controller.mode`` may change in flight, to one of baseline | ea; it applies at the next step.
@@ -103,109 +95,52 @@ class ControllerNode(FlightNode):
                     f"ea_controller: invalid {MODE_PARAMETER} {p.value!r}; allowed values: {', '.join(MODES)}"))
             mode = Mode(p.value)
         if mode is not None and mode != self.controller.mode:
-            # Every control step < self.k is already published; step self.k is the first one in the new mode.
+            # Every control step before the protocol's next one is already published: that one is the first
+            # in the new mode.
+            k = self.lockstep.k
             sim_now = self.get_clock().now().nanoseconds * 1e-9
             self.get_logger().info(
                 f"mode switch {self.controller.mode} -> {mode}: requested at sim time {sim_now:.3f} s, "
-                f"effective from step {self.k} (t = {self.k * self.dt:.3f} s)")
+                f"effective from step {k} (t = {k * self.dt:.3f} s)")
             self.controller.mode = mode
-            self.switches.append((self.k, mode))
+            self.switches.append((k, mode))
         return SetParametersResult(successful=True)
 
-    def _on_odom(self, k: int, values: np.ndarray) -> None:
-        if k % self.period == 0 and self.guard.admit(ODOM.name, k, self.k, self.odom.__contains__,
-                                                     self.period if not self.real_time else 10**9):
-            self.odom[k] = values
-            self.poke()
+    def _needs(self, k: int) -> list[Need]:
+        """Control step k: odom(t_k), reference(t_k), the ground truth of t_k when flying on it, and every imu
+        sample the sensor schedule stamps up to t_k not yet fed to the filter (sensor-based ẋ̂)."""
+        needs: list[Need] = [(self.odom, k), (self.refs, k)]
+        if self.truth is not None:
+            needs.append((self.truth, k))
+        if self.imu is not None and self.schedule is not None:
+            schedule = self.schedule
+            needs += [(self.imu, j) for j in range(self.observed, min(k + 1, schedule.steps))
+                      if IMU.name in schedule.topics_on_time(j)]
+        return needs
 
-    def _on_reference(self, k: int, values: np.ndarray) -> None:
-        if self.guard.admit(REFERENCE.name, k, self.k, self.refs.__contains__, 10**9):
-            self.refs[k] = values
-            self.poke()
+    def _step(self, k: int, _last: int) -> str:
+        """Control step k: feed the ẋ̂ filter every physics step up to t_k, then command and publish cmd(t_k)."""
+        if self.imu is not None:
+            for j in range(self.observed, k + 1):
+                self.controller.observe(self.imu.take_optional(j))  # real time: a sample not in is held
+            self.observed = k + 1
+        odometry, setpoint = self.odom.take(k), self.refs.take(k)
+        truth = self.truth.take(k) if self.truth is not None else None
+        stamp = stamp_of_step(k, self.dt)
+        if not self.floor:  # floor mode: the same messages (the initial command, its diagnostics), no computation
+            u_cmd = self.controller.step(odometry, setpoint, truth)
+            self._wrench[WRENCH_THRUST] = u_cmd[0]
+            self._wrench[WRENCH_TORQUE] = u_cmd[1:]
+        self.send(CMD, self.layouts[CMD.name].encode(stamp, self._wrench))
+        self.send(CONTROLLER_DIAGNOSTICS, encode_controller_diagnostics(stamp, self.controller.diagnostics))
+        return ""
 
-    def _on_imu(self, k: int, values: np.ndarray) -> None:
-        if self.guard.admit(IMU.name, k, self.observed, self.imu.__contains__, self.period if not self.real_time
-                            else 10**9):
-            self.imu[k] = values
-            self.poke()
-
-    def _on_truth(self, k: int, values: np.ndarray) -> None:
-        if k % self.period == 0 and self.guard.admit(GROUND_TRUTH.name, k, self.k, self.truth.__contains__,
-                                                     self.period if not self.real_time else 10**9):
-            self.truth[k] = values
-            self.poke()
-
-    def _observe_until(self, k: int) -> bool:
-        """Feed the filter every physics step up to and including k (False while a scheduled imu sample is missing)."""
-        assert self.schedule is not None
-        while self.observed <= k:
-            j = self.observed
-            expected = j < self.schedule.steps and "imu" in self.schedule.topics_on_time(j)
-            if expected and j not in self.imu and not self.real_time:  # real time: a missing sample is held
-                return False
-            self.controller.observe(self.imu.pop(j, None))
-            self.observed = j + 1
-        return True
-
-    def _on_manifest(self, _k: int, payload: Any) -> None:
-        manifest = decode_manifest(payload)
-        if manifest is not None:
-            self.done_steps = manifest.steps
-
-    def _advance(self) -> None:
-        if not self.ready:
-            return
-        if self.real_time and self.odom:  # only the newest estimate counts: skip the control steps behind it
-            newest = max(self.odom)
-            for j in [j for j in self.odom if j < newest]:
-                del self.odom[j]
-            if newest > self.k:
-                self.skipped += (newest - self.k) // self.period
-                self.k = newest
-            for j in [j for j in self.refs if j < self.k]:
-                del self.refs[j]
-        while self.k in self.odom and self.k in self.refs and (not self.flies_on_truth or self.k in self.truth):
-            k = self.k
-            if self.sensor_based and not self._observe_until(k):
-                return
-            odometry, setpoint = self.odom.pop(k), self.refs.pop(k)
-            truth = self.truth.pop(k, None)
-            stamp = stamp_of_step(k, self.dt)
-            if self.floor:
-                self.send(CMD, self._template(CMD.name, stamp))
-                self.send(CONTROLLER_DIAGNOSTICS, self._template(CONTROLLER_DIAGNOSTICS.name, stamp))
-            else:
-                u_cmd = self.controller.step(odometry, setpoint, truth)
-                self._wrench[2] = u_cmd[0]
-                self._wrench[3:6] = u_cmd[1:4]
-                self.send(CMD, self.layouts[CMD.name].encode(stamp, self._wrench))
-                self.send(CONTROLLER_DIAGNOSTICS, encode_controller_diagnostics(stamp, self.controller.diagnostics))
-            self.k = k + self.period
-            self.last_progress = time.monotonic()
-
-    def _template(self, name: str, stamp: int) -> bytes:
-        if name == CMD.name:
-            return self.layouts[CMD.name].encode(stamp, self._wrench)
-        return encode_controller_diagnostics(stamp, self.controller.diagnostics)
-
-    def finished(self) -> bool:
-        """Every control step of the flight is published."""
-        return self.done_steps is not None and self.k >= self.done_steps
-
-    def missing(self) -> str:
-        """What control step self.k still waits for."""
-        inputs = [(ODOM.name, self.odom), (REFERENCE.name, self.refs)]
-        if self.flies_on_truth:
-            inputs.append((GROUND_TRUTH.name, self.truth))
-        waiting = [f"{t}(step {self.k})" for t, buf in inputs if self.k not in buf]
-        if self.sensor_based and self.observed <= self.k and self.observed not in self.imu:
-            waiting.append(f"{IMU.name}(step {self.observed})")
-        return ", ".join(waiting) or "sim/step (the done manifest)"
-
-    def run(self, executor: Any) -> None:
-        self.serve(executor, self.finished, self.missing)
-        skipped = f"; real time: {self.skipped} control steps skipped" if self.real_time else ""
-        self.finish(executor, f"done after {self.k // self.period} control steps{skipped}; {self.guard.summary()}")
+    def run(self, executor: Executor) -> None:
+        """Fly (every control step until the done manifest), then the final log line."""
+        self.serve(executor)
+        skipped = f"; real time: {self.lockstep.skipped} control steps skipped" if self.real_time else ""
+        self.finish(executor, f"done after {self.lockstep.k // self.period} control steps{skipped}; "
+                    f"{self.guard.summary()}")
 
 
 def main(args: list[str] | None = None) -> int:

@@ -119,6 +119,12 @@ def indi_command(x_hat: np.ndarray, u_act: np.ndarray, nu: np.ndarray, sigma_twi
         awareness=awareness, values=values)
 
 
+NO_LQR_GAIN = np.zeros((6, 12))
+"""The LQR gain slot of the flatness law (the kernel reads the gain only for LAW_LQR; read-only, so the kernel's
+signature and its cache entry stay those of a real gain)."""
+NO_LQR_GAIN.setflags(write=False)
+
+
 class Controller:
     """The (EA-)INDI controller of one flight; ``mode`` may be changed between steps (it applies at the next).
 
@@ -151,7 +157,7 @@ class Controller:
         self.xdot = np.zeros(6)  # ẋ̂ of the last step when it did not come from the model
         self._law = LAW_LQR if config.virtual_input == VirtualInputLaw.LQR else LAW_FLATNESS
         self._gains = config.flatness.packed
-        self._lqr_gain = lqr_gain(config.lqr)
+        self._lqr_gain = lqr_gain(config.lqr) if self._law == LAW_LQR else NO_LQR_GAIN
         self._pinv = constant_input_pinv(self.params)
         self._odometry = np.zeros(ODOM_SIZE)
         self._source = XdotSource(config.xdot_source)

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-import control
 import numpy as np
 from ea_model.params import VehicleParams
 from ea_model.reference_state import ReferenceState
@@ -70,6 +69,8 @@ def virtual_model(cfg: LqrConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
 def lqr_gain(cfg: LqrConfig) -> np.ndarray:
     """K (6x12) of the continuous LQR on the virtual model; read-only (cached per config)."""
     a, b, q, r = virtual_model(cfg)
+    import control  # python-control (+ scipy.signal, matplotlib: ~2 s of CPU) only for the LQR law
+
     gain, _, _ = control.lqr(a, b, q, r)
     gain = np.array(gain, dtype=float)
     gain.setflags(write=False)

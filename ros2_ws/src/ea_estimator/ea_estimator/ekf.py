@@ -51,6 +51,7 @@ from ea_model.state import (
     difference,
     retract,
 )
+from scipy.special import gammaincinv
 
 from ea_estimator.config import AttitudeResidual, CovariancePropagation, EstimatorConfig
 from ea_estimator.ekf_kernels import (
@@ -95,10 +96,12 @@ def wrapped(angle: float) -> float:
 
 @lru_cache(maxsize=64)
 def chi_square_gate(probability: float, dof: int) -> float:
-    """χ² innovation gate chi2.ppf(probability, dof), computed once per (probability, dof)."""
-    from scipy.stats import chi2  # scipy.stats (~0.5 s to import) only where a gate is configured
+    """χ² innovation gate: the quantile chi2.ppf(probability, dof), computed once per (probability, dof).
 
-    return float(chi2.ppf(probability, dof))
+    Through the regularized incomplete gamma inverse, exactly as scipy.stats.chi2._ppf does
+    (2 P⁻¹(dof/2, p)), without importing scipy.stats (~0.9 s of the estimator node's start-up).
+    """
+    return float(2.0 * gammaincinv(dof / 2.0, probability))
 
 
 def gate_threshold(config: EstimatorConfig, dof: int = MEASUREMENT_DIM) -> float:

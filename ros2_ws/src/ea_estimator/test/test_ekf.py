@@ -240,6 +240,13 @@ def test_perfect_position_measurement_zeroes_position_error() -> None:
 # ---------------------------------------------------------------------------- gate
 
 
+@pytest.mark.parametrize("probability", [0.5, 0.9, 0.95, 0.99, 0.999, 0.9999])
+@pytest.mark.parametrize("dof", [1, 2, 3, 4, 5, 6])
+def test_gate_is_scipy_chi_square_quantile_to_the_bit(probability: float, dof: int) -> None:
+    """The gate avoids importing scipy.stats (estimator start-up) but must be its quantile exactly."""
+    assert chi_square_gate(probability, dof) == float(chi2.ppf(probability, dof))
+
+
 def test_gate_threshold_is_chi_square() -> None:
     assert chi_square_gate(0.9999, 3) == pytest.approx(chi2.ppf(0.9999, 3))
     assert Estimator(DT, PARAMS, CONFIG).gate == pytest.approx(chi2.ppf(0.9999, 3))

@@ -20,12 +20,19 @@ import json
 import math
 import multiprocessing
 import os
+import queue
 import shutil
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
+
+from ea_analysis.run_rows import RunRow
+from ea_analysis.scoring import RECORDING_SPECIFIC_FIELDS, score_recording
+from ea_analysis.sweep_tables import GraphCheck
+from ea_bringup.flight import fly
+from ea_flight.flight_config import flight_config
 
 from ea_experiments.sweep import Job
 
@@ -33,28 +40,30 @@ Progress = Callable[[int, int, float, Job], None]
 """progress(done, total, eta_s, job) after each finished job."""
 
 
-def run_job(job: Job, out_root: str | Path, backend: str = "core", domain_id: int | None = None,
-            rescore: bool = False) -> dict[str, Any]:
-    """Fly one job (resuming: a complete run is read back, an incomplete one is flown again); its result row."""
-    from ea_analysis.scoring import score_recording
-    from ea_bringup.flight import fly
-    from ea_flight.flight_config import flight_config
+def _is_complete(row: RunRow, job: Job) -> bool:
+    """Whether a run's stored score is that of ``job``'s whole planned flight."""
+    return math.isclose(row.get("planned_duration_s", -1.0), job.duration_s, rel_tol=1e-9, abs_tol=1e-6)
 
+
+def run_job(job: Job, out_root: str | Path, backend: str = "core", domain_id: int | None = None,
+            rescore: bool = False) -> RunRow:
+    """Fly one job (resuming: a complete run is read back, an incomplete one is flown again); its result row."""
     run_dir = Path(out_root) / "runs" / job.name
     done = run_dir / "score.json"
     if done.is_file():
-        row = json.loads(done.read_text())
-        if math.isclose(row.get("planned_duration_s", -1.0), job.duration_s, rel_tol=1e-9, abs_tol=1e-6):
+        stored: RunRow = json.loads(done.read_text())
+        if _is_complete(stored, job):
             if rescore:
-                row = {**row, **score_recording(run_dir), **job.row()}
-                done.write_text(json.dumps(row, indent=1, allow_nan=False))
-            return row
+                stored = {**stored, **score_recording(run_dir), **job.row()}  # the job's columns name the flight
+                done.write_text(json.dumps(stored, indent=1, allow_nan=False))
+            return stored
     if run_dir.exists():
         shutil.rmtree(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     config = flight_config(job.preset, job.parameters())
     result = fly(config, job.duration_s, backend, run_dir, domain_id=domain_id)
-    row = {**score_recording(run_dir), **job.row(), "wall_s": round(result.wall_s, 3)}
+    # the score's columns, then the job's (they name the flight), then the wall time of this flight
+    row: RunRow = {**score_recording(run_dir), **job.row(), "wall_s": round(result.wall_s, 3)}
     done.write_text(json.dumps(row, indent=1, allow_nan=False))
     return row
 
@@ -62,12 +71,13 @@ def run_job(job: Job, out_root: str | Path, backend: str = "core", domain_id: in
 class Runner(Protocol):
     """Runs jobs and yields their rows as they finish."""
 
-    def run(self, jobs: Sequence[Job], out_root: Path, backend: str, rescore: bool) -> Iterable[dict[str, Any]]:
+    def run(self, jobs: Sequence[Job], out_root: Path, backend: str, rescore: bool) -> Iterable[RunRow]:
         """Rows of the finished jobs, in completion order."""
         ...
 
 
-def _local_job(job: Job, out_root: str, backend: str, rescore: bool, domains: Any) -> dict[str, Any]:
+def _local_job(job: Job, out_root: str, backend: str, rescore: bool, domains: queue.Queue[int]) -> RunRow:
+    """:func:`run_job` in a worker process; a graph job holds one ROS domain id of the pool while it flies."""
     domain = domains.get() if backend == "graph" else None
     try:
         return run_job(job, out_root, backend, domain, rescore)
@@ -83,19 +93,19 @@ class LocalRunner:
         self.workers = max(1, workers)
         self.domain_base = domain_base
 
-    def run(self, jobs: Sequence[Job], out_root: Path, backend: str, rescore: bool) -> Iterable[dict[str, Any]]:
+    def run(self, jobs: Sequence[Job], out_root: Path, backend: str, rescore: bool) -> Iterator[RunRow]:
         """Rows as jobs finish; the first failing job stops the sweep (its error re-raised, the others waited for)."""
         context = multiprocessing.get_context("spawn")
         with context.Manager() as manager:
-            domains = manager.Queue()
+            domains: queue.Queue[int] = manager.Queue()
             for slot in range(self.workers):
                 domains.put(self.domain_base + slot)
             with ProcessPoolExecutor(max_workers=self.workers, mp_context=context) as pool:
-                pending: dict[Future[dict[str, Any]], Job] = {}
-                queue = list(jobs)
-                while queue or pending:
-                    while queue and len(pending) < 2 * self.workers:
-                        job = queue.pop(0)
+                pending: dict[Future[RunRow], Job] = {}
+                waiting = list(jobs)
+                while waiting or pending:
+                    while waiting and len(pending) < 2 * self.workers:
+                        job = waiting.pop(0)
                         pending[pool.submit(_local_job, job, str(out_root), backend, rescore, domains)] = job
                     finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for future in finished:
@@ -114,12 +124,12 @@ class DaskRunner:
     def __init__(self, address: str) -> None:
         self.address = address
 
-    def run(self, jobs: Sequence[Job], out_root: Path, backend: str, rescore: bool) -> Iterable[dict[str, Any]]:
+    def run(self, jobs: Sequence[Job], out_root: Path, backend: str, rescore: bool) -> Iterator[RunRow]:
         """Rows as jobs finish on the cluster."""
         if backend != "core":
             raise ValueError("a Dask cluster runs core jobs only (graph flights need one ROS domain per job on a "
                              "host); use the local runner for --backend graph")
-        from dask.distributed import Client, as_completed
+        from dask.distributed import Client, as_completed  # optional heavy dependency: only for --scheduler
 
         with Client(self.address) as client:
             futures = {client.submit(run_job, job, str(out_root), backend, None, rescore, pure=False): job
@@ -134,12 +144,12 @@ class DaskRunner:
 
 
 def execute(jobs: Sequence[Job], out_root: Path, runner: Runner, backend: str = "core", rescore: bool = False,
-            progress: Progress | None = None) -> list[dict[str, Any]]:
+            progress: Progress | None = None) -> list[RunRow]:
     """Run every job; rows in completion order. ETA from the simulated seconds flown per wall second so far."""
     start = time.monotonic()
     remaining = sum(j.duration_s for j in jobs)
     flown = 0.0
-    rows: list[dict[str, Any]] = []
+    rows: list[RunRow] = []
     by_name = {j.name: j for j in jobs}
     for row in runner.run(jobs, out_root, backend, rescore):
         job = by_name[row["name"]]
@@ -169,22 +179,20 @@ def graph_check_sample(jobs: Sequence[Job], count: int) -> list[Job]:
     return chosen
 
 
-def graph_check(jobs: Sequence[Job], rows: Mapping[str, Mapping[str, Any]], out_root: Path,
-                domain_id: int = 90, rescore: bool = False) -> list[dict[str, Any]]:
+def graph_check(jobs: Sequence[Job], rows: Mapping[str, RunRow], out_root: Path, domain_id: int = 90,
+                rescore: bool = False) -> list[GraphCheck]:
     """Fly ``jobs`` again through the node graph (under out_root/graph_check/) and compare each score JSON with
     the core run's, every field but those only one kind of recording has; returns one entry per job with the
     fields that differ (empty = identical). Resumable like :func:`run_job` (``rescore``: score again)."""
-    from ea_analysis.scoring import RECORDING_SPECIFIC_FIELDS
-
     out = []
     for job in jobs:
-        graph_row = run_job(job, out_root / "graph_check", "graph", domain_id, rescore)
-        core_row = rows[job.name]
+        graph_row: Mapping[str, object] = run_job(job, out_root / "graph_check", "graph", domain_id, rescore)
+        core_row: Mapping[str, object] = rows[job.name]
         skip = set(RECORDING_SPECIFIC_FIELDS) | {"wall_s"}
         keys = sorted((set(core_row) | set(graph_row)) - skip)
         differing = [k for k in keys if core_row.get(k) != graph_row.get(k)]
-        out.append({"name": job.name, "fields_compared": len(keys), "differing": differing,
-                    "differences": {k: (core_row.get(k), graph_row.get(k)) for k in differing}})
+        out.append(GraphCheck(name=job.name, fields_compared=len(keys), differing=differing,
+                              differences={k: [core_row.get(k), graph_row.get(k)] for k in differing}))
     return out
 
 

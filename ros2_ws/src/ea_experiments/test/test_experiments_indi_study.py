@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ea_experiments.indi_study import Cell, StudyOptions, default_cells, run_study
+from ea_analysis.indi_cells import Cell, default_cells
+from ea_experiments.indi_study import StudyOptions, run_study
 from scipy import stats
 
 ROOT = Path(__file__).resolve().parents[4]
@@ -41,7 +42,7 @@ EA_SUMMARY = re.compile(r"^\* \*\*EA vs baseline, trk\. total\*\*: over (?P<tota
 EA_WORDS = {"better": "EA helps", "worse": "EA hurts", "same": "EA makes no significant difference"}
 
 
-def tiny_cells() -> tuple:
+def tiny_cells() -> tuple[Cell, ...]:
     """Two sources on paper_text (matched, a mass mismatch, the force with estimate and truth) and paper_code."""
 
     def wanted(cell: Cell) -> bool:

@@ -1,7 +1,8 @@
 """A tiny sweep end to end (core flights, one re-flown through the graph and compared), resumable, page and
 CSVs generated; the same sweep on a local Dask cluster of 2 workers gives the same scores.
 
-ROS_DOMAIN_IDs 200-221 (graph check at domain base + 20)."""
+ROS_DOMAIN_IDs 200-221 (graph check at domain base + 20; ``EA_TEST_SWEEP_DOMAIN_BASE=<id>`` moves the base to
+<id>, the graph check to <id> + 20)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[4]
+DOMAIN_BASE = int(os.environ.get("EA_TEST_SWEEP_DOMAIN_BASE", "200"))  # the env var moves it
 
 
 def run_sweep(out: Path, page: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -20,7 +22,7 @@ def run_sweep(out: Path, page: Path, *extra: str) -> subprocess.CompletedProcess
     return subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "sweep.py"), "--periods", "10", "--presets", "paper_text",
          "--seeds", "1", "--cycles", "0.04", "--awareness", "8", "--awareness-duration", "0.3",
-         "--jobs", "2", "--domain-base", "200", "--graph-check", "1",
+         "--jobs", "2", "--domain-base", str(DOMAIN_BASE), "--graph-check", "1",
          "--out", str(out), "--page", str(page), *extra],
         capture_output=True, text=True, env=env, timeout=300)
 
@@ -52,11 +54,13 @@ def test_tiny_sweep_end_to_end_and_resume(tmp_path: Path) -> None:
     # the figures redrawn (the recordings are there), nothing flown
     rebuilt = tmp_path / "rebuilt" / "docs" / "results.md"
     env = dict(os.environ, EA_BOOTSTRAPPED="1")
-    pages = subprocess.run([sys.executable, str(ROOT / "scripts" / "sweep.py"), "--pages-only", "--runs-csv",
-                            str(out / "runs.csv"), "--out", str(tmp_path / "rebuilt" / "results"), "--page",
-                            str(rebuilt)], capture_output=True, text=True, env=env, timeout=300)
+    pages = subprocess.run([sys.executable, "-X", "importtime", str(ROOT / "scripts" / "sweep.py"), "--pages-only",
+                            "--runs-csv", str(out / "runs.csv"), "--out", str(tmp_path / "rebuilt" / "results"),
+                            "--page", str(rebuilt)], capture_output=True, text=True, env=env, timeout=300)
     assert pages.returncode == 0, pages.stderr[-3000:]
     assert "flying nothing" in pages.stdout
+    imported = [line.split("|")[-1].strip() for line in pages.stderr.splitlines() if line.startswith("import time:")]
+    assert [m for m in imported if m.split(".")[0] in ("ea_bringup", "ea_experiments", "rclpy")] == []
 
     def comparable(page_text: str) -> list[str]:
         return [line for line in page_text.splitlines()

@@ -22,7 +22,7 @@ import numpy as np
 import zstandard
 from ea_controller.diagnostics import D_EA, D_SATURATED, DIAGNOSTICS_SIZE
 from ea_model.reference_state import SETPOINT_SIZE
-from ea_model.state import ODOM_SIZE, STATE_DIM, states_from_odometry
+from ea_model.state import INPUT_DIM, ODOM_SIZE, STATE_DIM, states_from_odometry
 
 
 class Backend(StrEnum):
@@ -35,7 +35,7 @@ class Backend(StrEnum):
 RECORD_FILE = "record.zip"
 RECORD_SCHEMA_VERSION = 1
 ARRAYS = ("step", "x_true", "odometry", "setpoint", "u_cmd", "u_act", "diagnostics")
-WIDTHS = {"x_true": STATE_DIM, "odometry": ODOM_SIZE, "setpoint": SETPOINT_SIZE, "u_cmd": 4, "u_act": 4,
+WIDTHS = {"x_true": STATE_DIM, "odometry": ODOM_SIZE, "setpoint": SETPOINT_SIZE, "u_cmd": INPUT_DIM, "u_act": INPUT_DIM,
           "diagnostics": DIAGNOSTICS_SIZE}
 
 
@@ -71,7 +71,7 @@ class FlightRecord:
     diagnostics: np.ndarray  # (N, 15): ea_controller.control_kernels.D_*
     params_text: str = ""  # the resolved params file of the flight
     stopped_reason: str = ""
-    counters: dict[str, Any] = field(default_factory=dict)  # estimator gate counters and the like
+    counters: dict[str, dict[str, int]] = field(default_factory=dict)  # estimator gate counters per sensor
     metadata: dict[str, str] = field(default_factory=dict)  # git revision, backend, schema version, ...
 
     @classmethod
@@ -162,7 +162,7 @@ class FlightRecord:
             path = path / RECORD_FILE
         decompressor = zstandard.ZstdDecompressor()
         with zipfile.ZipFile(path) as archive:
-            info: Mapping[str, Any] = json.loads(archive.read("info.json"))
+            info: Mapping[str, Any] = json.loads(archive.read("info.json"))  # JSON: values of any type
             if int(info.get("schema_version", 0)) > RECORD_SCHEMA_VERSION:
                 raise ValueError(f"{path}: record schema version {info.get('schema_version')} is newer than this "
                                  f"code reads ({RECORD_SCHEMA_VERSION})")

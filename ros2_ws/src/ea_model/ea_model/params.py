@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ea_model.config import spec
+from ea_model.config import ConfigError, spec
 
 
 class Saturation(StrEnum):
@@ -121,8 +121,6 @@ class VehicleParams:
     )
 
     def __post_init__(self) -> None:
-        from ea_model.config import ConfigError
-
         low, high = self.box_thrust_range
         if not low < high:
             raise ConfigError(f"parameter 'vehicle.box_thrust_range' = {list(self.box_thrust_range)}: expected "

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from ea_model.config import ConfigError, Sections, spec
 from ea_model.params import VehicleParams
-from ea_model.state import HOVER_AT_ORIGIN, INPUT_DIM, STATE_DIM
+from ea_model.state import HOVER_AT_ORIGIN, INPUT_DIM, QUAT, STATE_DIM
 
 HOVER_COMMAND = (VehicleParams().hover_thrust, 0.0, 0.0, 0.0)
 
@@ -44,7 +44,7 @@ class InitialConditions:
     )
 
     def __post_init__(self) -> None:
-        q = self.state[6:10]
+        q = self.state[QUAT]
         norm = sum(v * v for v in q) ** 0.5
         if not abs(norm - 1.0) < 1e-6:
             raise ConfigError(f"parameter 'initial.state' = {list(self.state)}: the quaternion (elements 6-9) has "

@@ -11,6 +11,11 @@ arrays (``x``, ``P``, ``u_act``, ...) that its step updates **in place**; a step
 (or a view of a preallocated output). Callers that need a snapshot copy it. Kernels take their
 inputs and outputs as arrays and allocate nothing on the hot path; the allocating functions
 below (``retract``, ``difference``, ...) are for tests and analysis.
+
+The layout constants (``STATE_DIM``, ``POS`` ... ``RATE``, ``ERR_*``) and the state's wire form, the
+odometry vector (``ODOM_*``, :func:`states_from_odometry`), live here; importing this module compiles
+nothing and imports no numba (``ea_model.jit`` compiles a kernel at its first call), so readers of
+recordings use it too.
 """
 
 from __future__ import annotations
@@ -27,8 +32,28 @@ from ea_model.rotations import (
     relative_rotation_vector_into,
 )
 
-# nav_msgs/Odometry: pose.pose.position, pose.pose.orientation (x, y, z, w), pose.covariance (6x6 row major),
-# twist.twist.linear, twist.twist.angular, twist.covariance (6x6 row major)
+STATE_DIM = 13
+ERROR_DIM = 12
+INPUT_DIM = 4
+
+POS = slice(0, 3)
+VEL = slice(3, 6)
+QUAT = slice(6, 10)  # (w, x, y, z), scalar first
+RATE = slice(10, 13)
+
+ERR_POS = slice(0, 3)
+ERR_VEL = slice(3, 6)
+ERR_ATT = slice(6, 9)
+ERR_RATE = slice(9, 12)
+
+# Rows (v_dot^B, omega_dot^B) of the error-state derivative: the acceleration rows INDI inverts.
+ACCEL_ROWS = np.r_[3:6, 9:12]
+
+HOVER_AT_ORIGIN = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+# --- nav_msgs/Odometry: pose.pose.position, pose.pose.orientation (x, y, z, w), pose.covariance (6x6 row
+# major), twist.twist.linear, twist.twist.angular, twist.covariance (6x6 row major)
+
 ODOM_POSITION = slice(0, 3)
 ODOM_ORIENTATION_XYZW = slice(3, 7)
 ODOM_POSE_COVARIANCE = slice(7, 43)
@@ -36,6 +61,20 @@ ODOM_LINEAR = slice(43, 46)
 ODOM_ANGULAR = slice(46, 49)
 ODOM_TWIST_COVARIANCE = slice(49, 85)
 ODOM_SIZE = 85
+
+#: Where (w, x, y, z) sit in a message's (x, y, z, w) quaternion.
+WXYZ_FROM_XYZW = (3, 0, 1, 2)
+
+
+def states_from_odometry(odometry: np.ndarray) -> np.ndarray:
+    """(N, 13) states (q = (w, x, y, z)) of (N, 85) odometry vectors (a single vector gives (1, 13))."""
+    odometry = np.atleast_2d(odometry)
+    out = np.empty((odometry.shape[0], STATE_DIM))
+    out[:, POS] = odometry[:, ODOM_POSITION]
+    out[:, VEL] = odometry[:, ODOM_LINEAR]
+    out[:, QUAT] = odometry[:, ODOM_ORIENTATION_XYZW][:, WXYZ_FROM_XYZW]
+    out[:, RATE] = odometry[:, ODOM_ANGULAR]
+    return out
 
 
 @kernel
@@ -62,38 +101,6 @@ def state_to_odometry_into(x: np.ndarray, odometry: np.ndarray) -> None:
     odometry[4] = x[8]
     odometry[5] = x[9]
     odometry[6] = x[6]
-
-
-def states_from_odometry(odometry: np.ndarray) -> np.ndarray:
-    """(N, 13) states of (N, 85) odometry vectors."""
-    odometry = np.atleast_2d(odometry)
-    out = np.empty((odometry.shape[0], 13))
-    out[:, 0:3] = odometry[:, ODOM_POSITION]
-    out[:, 3:6] = odometry[:, ODOM_LINEAR]
-    out[:, 6] = odometry[:, 6]
-    out[:, 7:10] = odometry[:, 3:6]
-    out[:, 10:13] = odometry[:, ODOM_ANGULAR]
-    return out
-
-
-STATE_DIM = 13
-ERROR_DIM = 12
-INPUT_DIM = 4
-
-POS = slice(0, 3)
-VEL = slice(3, 6)
-QUAT = slice(6, 10)
-RATE = slice(10, 13)
-
-ERR_POS = slice(0, 3)
-ERR_VEL = slice(3, 6)
-ERR_ATT = slice(6, 9)
-ERR_RATE = slice(9, 12)
-
-# Rows (v_dot^B, omega_dot^B) of the error-state derivative: the acceleration rows INDI inverts.
-ACCEL_ROWS = np.r_[3:6, 9:12]
-
-HOVER_AT_ORIGIN = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def make_state(
@@ -171,3 +178,38 @@ def to_euler_state(x: np.ndarray) -> np.ndarray:
     out = np.concatenate([states[:, POS], states[:, VEL], euler_zyx_from_quat_many(np.ascontiguousarray(
         states[:, QUAT])), states[:, RATE]], axis=1)
     return out[0] if np.ndim(x) == 1 else out
+
+
+__all__ = [
+    "ACCEL_ROWS",
+    "ERROR_DIM",
+    "ERR_ATT",
+    "ERR_POS",
+    "ERR_RATE",
+    "ERR_VEL",
+    "HOVER_AT_ORIGIN",
+    "INPUT_DIM",
+    "ODOM_ANGULAR",
+    "ODOM_LINEAR",
+    "ODOM_ORIENTATION_XYZW",
+    "ODOM_POSE_COVARIANCE",
+    "ODOM_POSITION",
+    "ODOM_SIZE",
+    "ODOM_TWIST_COVARIANCE",
+    "POS",
+    "QUAT",
+    "RATE",
+    "STATE_DIM",
+    "VEL",
+    "difference",
+    "difference_into",
+    "difference_many",
+    "hover_state",
+    "make_state",
+    "retract",
+    "retract_into",
+    "state_from_odometry_into",
+    "state_to_odometry_into",
+    "states_from_odometry",
+    "to_euler_state",
+]

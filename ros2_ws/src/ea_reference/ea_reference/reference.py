@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from ea_model.params import VehicleParams
@@ -40,10 +39,13 @@ from ea_model.reference_state import (
 )
 from ea_model.rotations import rotmat_to_quat_many
 
-from ea_reference._ops import ARRAY, SCALAR, Num, Ops
+from ea_reference._ops import ARRAY, SCALAR, Num, Ops, Vec
 from ea_reference.config import ReferenceConfig, ReferenceConstruction, ReferenceKind, ReferenceStart, YawMode
 from ea_reference.flatness import flat_attitude
 from ea_reference.paper_code import code_attitude
+from ea_reference.summary import ReferenceSummary as ReferenceSummary  # re-exported: the summary moved there
+from ea_reference.summary import reference_summary as reference_summary
+from ea_reference.summary import resolved_period as resolved_period
 from ea_reference.trajectories import (
     PositionJet,
     YawJet,
@@ -51,10 +53,7 @@ from ea_reference.trajectories import (
     compose_yaw,
     hover_jet,
     lateral_step_jet,
-    lemniscate_arc_length,
     lemniscate_jet,
-    lemniscate_max_speed,
-    lemniscate_period_for_speed,
     lemniscate_tangent_yaw,
     time_scaling_jet,
 )
@@ -121,15 +120,6 @@ class ReferenceSamples:
         )
 
 
-def resolved_period(config: ReferenceConfig) -> float | None:
-    """Lemniscate period [s]: from mean_speed_mps if > 0, else period_s; None for other kinds."""
-    if config.kind != ReferenceKind.LEMNISCATE:
-        return None
-    if config.mean_speed_mps > 0.0:
-        return lemniscate_period_for_speed(config.mean_speed_mps, config.amplitude_xyz)
-    return config.period_s
-
-
 def _flat_function(config: ReferenceConfig, period: float | None) -> FlatFunction:
     """The generator t -> (position jet, yaw jet) for the configured kind and start mode."""
     center = config.center_xyz
@@ -174,7 +164,7 @@ def _flat_function(config: ReferenceConfig, period: float | None) -> FlatFunctio
     return from_hover
 
 
-def _stack(v: tuple[Any, Any, Any], n: int) -> np.ndarray:
+def _stack(v: Vec, n: int) -> np.ndarray:
     return np.column_stack([np.broadcast_to(np.asarray(c, dtype=float), (n,)) for c in v])
 
 
@@ -260,7 +250,7 @@ class Reference:
             lift = acceleration + np.array([0.0, 0.0, vehicle.gravity])
             rotation, euler, body_velocity = code.rotation, code.euler, code.body_velocity
             body_rates, body_angular_acceleration = code.body_rates, code.body_angular_acceleration
-            specific_thrust: Any = np.sqrt(np.sum(lift * lift, axis=1))
+            specific_thrust: Num = np.sqrt(np.sum(lift * lift, axis=1))
         else:
             att = flat_attitude(a, j, s, psi, dpsi, ddpsi, vehicle.gravity, ARRAY)
             b1, b2, b3 = _stack(att.b1, n), _stack(att.b2, n), _stack(att.b3, n)
@@ -336,30 +326,3 @@ class SetpointTable:
 def make_reference(config: ReferenceConfig, params: VehicleParams | None = None) -> Reference:
     """The reference described by ``config`` for a vehicle with ``params`` (default VehicleParams())."""
     return Reference(config, VehicleParams() if params is None else params)
-
-
-def reference_summary(config: ReferenceConfig) -> dict[str, Any]:
-    """Headline numbers of a reference for reports.
-
-    Keys: kind, period_s (None unless lemniscate), mean_speed_mps, max_speed_mps, arc_length_m
-    (one lemniscate cycle; for lateral_step the commanded displacement). For lateral_step the mean
-    speed is the one held during the step (= |step_velocity_mps|); hover gives zeros. The speeds of a
-    from_hover lemniscate are those after its ramp (the ramp only slows it down).
-    """
-    if config.kind == ReferenceKind.HOVER:
-        return {"kind": "hover", "period_s": None, "mean_speed_mps": 0.0, "max_speed_mps": 0.0,
-                "arc_length_m": 0.0}
-    if config.kind == ReferenceKind.LATERAL_STEP:
-        speed = abs(config.step_velocity_mps)
-        return {"kind": "lateral_step", "period_s": None, "mean_speed_mps": speed, "max_speed_mps": speed,
-                "arc_length_m": speed * config.step_duration_s}
-    period = resolved_period(config)
-    assert period is not None
-    length = lemniscate_arc_length(config.amplitude_xyz)
-    return {
-        "kind": "lemniscate",
-        "period_s": period,
-        "mean_speed_mps": length / period,
-        "max_speed_mps": lemniscate_max_speed(period, config.amplitude_xyz),
-        "arc_length_m": length,
-    }

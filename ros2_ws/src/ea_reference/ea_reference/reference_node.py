@@ -1,27 +1,26 @@
 """ea_reference: publishes reference(t_k) for every control instant k (wraps ea_reference.reference.SetpointTable).
 
-A reference is a plan, so the node publishes it ahead of the simulation clock: on every clock(t_k)
-it makes sure the setpoints up to LOOKAHEAD control periods ahead are out (and the first window
-before the flight starts), which keeps it off the graph's critical path. The message carries
-position, attitude, world velocity and acceleration, body rates and angular acceleration
-(SETPOINT_* layout of ea_model.reference_state); the controller derives everything else from it.
+A reference is a plan, so the node publishes it ahead of the simulation clock: reference(t_k) goes out once
+clock(t_{k - LOOKAHEAD control periods}) did (the first window before the flight starts), which keeps it off
+the graph's critical path. The message carries position, attitude, world velocity and acceleration, body
+rates and angular acceleration (SETPOINT_* layout of ea_model.reference_state); the controller derives
+everything else from it. The node ends at the sim's done manifest (ea_ros.lockstep).
 """
 
 from __future__ import annotations
 
 import sys
-import time
-from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
 from ea_model.config import field_specs, from_params
 from ea_model.params import VehicleParams
 from ea_model.plant_config import PlantConfig
 from ea_model.settings import SECTIONS as MODEL_SECTIONS
 from ea_model.timing import ControlLoop
+from ea_ros.lockstep import Need
 from ea_ros.node_support import FlightNode, spin_node
-from ea_ros.protocol import decode_manifest, restamp, stamp_of_step
-from ea_ros.topics import CLOCK, REFERENCE, SIM_STEP
+from ea_ros.protocol import restamp, stamp_of_step
+from ea_ros.topics import CLOCK, REFERENCE
+from rclpy.executors import Executor
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -44,48 +43,34 @@ class ReferenceNode(FlightNode):
         vehicle = from_params(VehicleParams, flat, "vehicle.", src)
         self.setpoints = SetpointTable(make_reference(from_params(ReferenceConfig, flat, "reference.", src), vehicle),
                                        self.dt)
-        self.period = int(flat["controller.period_steps"])
-        self.steps = round(float(flat["sim.duration_s"]) / self.dt)
-        self.next_step = 0  # next control instant to publish
-        self.clock_step = 0
-        self.done_steps: int | None = None
-        self.advertise(REFERENCE, MultiDOFJointTrajectory)
-        self.listen(CLOCK, Clock, None, self._on_clock)
-        self.listen(SIM_STEP, DiagnosticArray, None, self._on_manifest)
+        self.period = from_params(ControlLoop, flat, "controller.", src).period_steps
+        self.setpoints.at(0)  # load its kernels now, before the start-up gate, not between steps 0 and 1
+        steps = round(from_params(PlantConfig, flat, "sim.", src).duration_s / self.dt)
+        self.lead = LOOKAHEAD * self.period  # steps a reference goes out ahead of the clock
         self._template: bytes | None = None
+        self.advertise(REFERENCE, MultiDOFJointTrajectory)
+        self.clock = self.listen(CLOCK, Clock, None, watermark=True)
+        self.follow(self._step, self._needs, end=steps, stride=self.period)
 
-    def _on_clock(self, k: int, _values: Any) -> None:
-        self.clock_step = max(self.clock_step, k)
-        self.poke()
+    def _needs(self, k: int) -> list[Need]:
+        """reference(t_k) waits for clock(t_k - lead) (the first window needs no clock)."""
+        return [(self.clock, k - self.lead)] if k > self.lead else []
 
-    def _on_manifest(self, _k: int, payload: Any) -> None:
-        manifest = decode_manifest(payload)
-        if manifest is not None:
-            self.done_steps = manifest.steps
-
-    def _advance(self) -> None:
-        if not self.ready:
-            return
-        horizon = min(self.clock_step + LOOKAHEAD * self.period, self.steps - 1)
+    def _step(self, k: int, _last: int) -> str:
+        """Publish reference(t_k)."""
         layout = self.layouts[REFERENCE.name]
-        while self.next_step <= horizon:
-            k = self.next_step
-            stamp = stamp_of_step(k, self.dt)
-            if self.floor:
-                if self._template is None:  # the first setpoint: a valid message
-                    self._template = layout.encode(0, self.setpoints.at(0))
-                self.send(REFERENCE, restamp(self._template, stamp))
-            else:
-                self.send(REFERENCE, layout.encode(stamp, self.setpoints.at(k)))
-            self.next_step = k + self.period
-        self.last_progress = time.monotonic()
+        stamp = stamp_of_step(k, self.dt)
+        if self.floor:
+            if self._template is None:  # the first setpoint: a valid message
+                self._template = layout.encode(0, self.setpoints.at(0))
+            self.send(REFERENCE, restamp(self._template, stamp))
+        else:
+            self.send(REFERENCE, layout.encode(stamp, self.setpoints.at(k)))
+        return ""
 
-    def finished(self) -> bool:
-        """The flight is over (done manifest) and every reference up to its end is out."""
-        return self.done_steps is not None and (self.next_step >= self.done_steps or self.next_step >= self.steps)
-
-    def run(self, executor: Any) -> None:
-        self.serve(executor, self.finished, lambda: f"clock (published {self.published[REFERENCE.name]} references)")
+    def run(self, executor: Executor) -> None:
+        """Fly (publish every reference until the done manifest), then the final log line."""
+        self.serve(executor)
         self.finish(executor, f"done after {self.published[REFERENCE.name]} references")
 
 

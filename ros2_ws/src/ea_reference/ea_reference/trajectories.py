@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import math
 
-from scipy.integrate import quad
-
 from ea_reference._ops import SCALAR, Num, Ops, Vec
 from ea_reference.smoothstep import smooth_edge
 
@@ -25,6 +23,16 @@ ScalarJet = tuple[Num, Num, Num, Num, Num]  # (tau, tau', tau'', tau''', tau''''
 
 TWO_PI = 2.0 * math.pi
 HALF_PI = 0.5 * math.pi
+
+#: :func:`lemniscate_arc_length` of the amplitudes the shipped presets fly (config/*.yaml: paper_text
+#: (5, 2.5, 2.5) m, paper_code and paper_code_literal (5, 2, 0.75) m), exactly as scipy's quad returns them
+#: (ea_flight/test/test_flight_config_light.py checks every preset's against quad, bit for bit). Looking them up
+#: spares a process that only reads a configuration (scoring a recording) the import of scipy.integrate
+#: (~0.5 s, half of scoring a 20 s flight); any other amplitude is integrated.
+QUAD_ARC_LENGTHS: dict[tuple[float, float, float], float] = {
+    (5.0, 2.5, 2.5): 32.34594873139038,
+    (5.0, 2.0, 0.75): 27.77809734478638,
+}
 
 
 # --- tilted lemniscate (Baseline Analysis) ------------------------------------------------------------
@@ -85,9 +93,15 @@ def lemniscate_arc_length(amplitude: tuple[float, float, float]) -> float:
     """Length of one cycle of the lemniscate [m] (independent of the period).
 
     |xi'| = w sqrt((ax^2 + az^2) cos^2 th + 4 ay^2 cos^2 2th) with th = wt, so the length is
-    the integral over th in [0, 2 pi] of the square root (4 times the quarter [0, pi/2] by symmetry).
+    the integral over th in [0, 2 pi] of the square root (4 times the quarter [0, pi/2] by symmetry),
+    by scipy's adaptive quadrature (the presets' lengths come from :data:`QUAD_ARC_LENGTHS`, the same numbers).
     """
     ax, ay, az = (float(a) for a in amplitude)
+    known = QUAD_ARC_LENGTHS.get((ax, ay, az))
+    if known is not None:
+        return known
+    from scipy.integrate import quad  # heavy (~0.5 s): imported only when a length is really integrated
+
     a = ax * ax + az * az
     b = 4.0 * ay * ay
 

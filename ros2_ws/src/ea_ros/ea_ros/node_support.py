@@ -1,10 +1,13 @@
 """The rclpy side every node of the flight graph shares: QoS, parameter declaration, raw wire I/O, serving.
 
 Only the ``*_node.py`` modules import this (it imports rclpy). A :class:`FlightNode` declares the
-schema sections it reads (with ``ParameterDescriptor``s built from the config dataclasses), the graph
-parameters of its role, publishes pre-built CDR payloads (``ea_ros.protocol``) and subscribes raw:
-a received payload is decoded to its float vector, its stamp put on the step grid and validated
-(``ea_ros.validation``) before the node's handler sees ``(k, values)``.
+schema sections it reads (with ``ParameterDescriptor``s built from the config dataclasses) and the graph
+parameters of its role, declares its outputs (:meth:`FlightNode.advertise`; it publishes pre-built CDR
+payloads, ``ea_ros.protocol``) and its inputs (:meth:`FlightNode.listen`: raw subscriptions feeding
+``ea_ros.lockstep.StampedInput`` buffers), and hands its step function to the protocol
+(:meth:`FlightNode.follow`, an ``ea_ros.lockstep.Lockstep``), which :meth:`FlightNode.serve` runs. This
+module is the protocol's :class:`~ea_ros.lockstep.Wire`: executors, the subscribers' start-up match, the
+real-time direct takes.
 """
 
 from __future__ import annotations
@@ -12,24 +15,41 @@ from __future__ import annotations
 import gc
 import math
 import os
+import signal
 import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping
-from typing import Any
+from types import FrameType
+from typing import Protocol, TypeVar
 
-import numpy as np
-from ea_bag.errors import PayloadLayoutError
-from ea_model.config import FieldSpecs, Sections, allowed_text, from_params, sections_specs
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from ea_model.config import FieldMeta, FieldSpecs, ParameterValue, Sections, allowed_text, from_params, sections_specs
 from ea_model.settings import RunSettings
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.duration import Duration
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 
-from ea_ros.protocol import layouts, step_of_stamp
-from ea_ros.topics import BY_NAME, CLOCK, REAL_TIME_DEPTH, SIM_TIME_ROLES, Qos, Role, Topic
-from ea_ros.validation import MessageGuard, validate
+from ea_ros.lockstep import (
+    UNLIMITED,
+    CatchUp,
+    Lockstep,
+    Needs,
+    Policy,
+    StaleHandler,
+    StampedInput,
+    StepFunction,
+)
+from ea_ros.protocol import layouts
+from ea_ros.topics import BY_NAME, CLOCK, REAL_TIME_DEPTH, SIM_STEP, SIM_TIME_ROLES, Qos, Role, Topic
+from ea_ros.validation import MessageGuard
 
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
@@ -62,7 +82,7 @@ INPUTS_SUFFIX = "_inputs"
 """Real time: a node's subscriptions live on a companion node ``<name>_inputs`` that no executor serves (polled)."""
 GRAPH_NODE_NAMES = frozenset({*_GRAPH_NODES, *(name + INPUTS_SUFFIX for name in _GRAPH_NODES)})
 
-GRAPH_PARAMETERS: dict[str, tuple[Any, str]] = {
+GRAPH_PARAMETERS: dict[str, tuple[ParameterValue, str]] = {
     "expected_subscribers": (
         [""], "per published topic 'topic:count': start only when that many subscriptions matched"
     ),
@@ -112,33 +132,35 @@ _ARRAY_TYPES = {bool: ParameterType.PARAMETER_BOOL_ARRAY, int: ParameterType.PAR
                 float: ParameterType.PARAMETER_DOUBLE_ARRAY, str: ParameterType.PARAMETER_STRING_ARRAY}
 
 
-def descriptor(name: str, default: Any, meta: Mapping[str, Any]) -> ParameterDescriptor:
+def descriptor(name: str, default: object, meta: FieldMeta) -> ParameterDescriptor:
     """A ParameterDescriptor from the dataclass spec metadata (description, range, read-only)."""
     desc = ParameterDescriptor(name=name)
     kind = type(default[0]) if isinstance(default, list) and default else type(default)
     desc.type = (_ARRAY_TYPES if isinstance(default, list) else _TYPES).get(kind, ParameterType.PARAMETER_NOT_SET)
     text = str(meta.get("description", ""))
-    if meta.get("minimum") is not None or meta.get("maximum") is not None or meta.get("choices"):
+    choices = meta.get("choices")
+    if meta.get("minimum") is not None or meta.get("maximum") is not None or choices:
         text += f" (allowed: {allowed_text(meta)})"
     desc.description = text
     desc.read_only = bool(meta.get("read_only", True))
-    if meta.get("choices"):
-        desc.additional_constraints = "one of: " + ", ".join(str(c) for c in meta["choices"])
+    if isinstance(choices, tuple | list) and choices:
+        desc.additional_constraints = "one of: " + ", ".join(str(c) for c in choices)
     lo, hi = meta.get("minimum"), meta.get("maximum")
     if not isinstance(default, list) and (lo is not None or hi is not None):
         if kind is float:
             desc.floating_point_range = [FloatingPointRange(
-                from_value=-math.inf if lo is None else float(lo), to_value=math.inf if hi is None else float(hi),
-                step=0.0)]
+                from_value=-math.inf if not isinstance(lo, int | float) else float(lo),
+                to_value=math.inf if not isinstance(hi, int | float) else float(hi), step=0.0)]
         elif kind is int:
             desc.integer_range = [IntegerRange(
-                from_value=-(2**62) if lo is None else int(lo), to_value=2**62 if hi is None else int(hi), step=1)]
+                from_value=-(2**62) if not isinstance(lo, int | float) else int(lo),
+                to_value=2**62 if not isinstance(hi, int | float) else int(hi), step=1)]
     return desc
 
 
-def declare_specs(node: Node, specs: FieldSpecs) -> dict[str, Any]:
+def declare_specs(node: Node, specs: FieldSpecs) -> dict[str, object]:
     """Declare every ``{name: (default, metadata)}`` parameter; return the flat values it got."""
-    flat: dict[str, Any] = {}
+    flat: dict[str, object] = {}
     for name, (default, meta) in specs.items():
         value = node.declare_parameter(name, default, descriptor(name, default, meta)).value
         flat[name] = list(value) if isinstance(value, list | tuple) or hasattr(value, "tolist") else value
@@ -155,12 +177,10 @@ def parse_expected(items: list[str]) -> dict[str, int]:
     return out
 
 
-Handler = Callable[[int, np.ndarray], None]
-
 _STOP_REQUESTS: list[int] = []  # signals received (SIGINT/SIGTERM): the node ends at its next spin
 
 
-def spin(executor: Any, timeout_sec: float) -> None:
+def spin(executor: Executor, timeout_sec: float) -> None:
     """One ``executor.spin_once``, then end the node (KeyboardInterrupt) if a stop signal arrived meanwhile.
 
     The signal handler only records the request, so a stop never interrupts a subscription callback
@@ -171,10 +191,7 @@ def spin(executor: Any, timeout_sec: float) -> None:
         raise KeyboardInterrupt(f"signal {_STOP_REQUESTS[0]}")
 
 
-REAL_TIME_POLL_S = 0.0001
-"""Real time: how long a polling node whose inputs are all taken sleeps before it polls them again [s]."""
-
-RawInputs = list[tuple[Any, Callable[[bytes], None]]]
+RawInputs = list[tuple[Subscription, Callable[[bytes], object]]]
 """Raw subscriptions with the callback each payload goes to."""
 
 
@@ -199,104 +216,101 @@ def take_pending(inputs: RawInputs) -> int:
 def inputs_node(node: Node) -> Node:
     """The companion node that holds ``node``'s subscriptions in real time (same context and namespace; no
     parameter services, no /rosout, no global arguments: it declares nothing and never runs on an executor)."""
-    import rclpy
-
     return rclpy.create_node(node.get_name() + INPUTS_SUFFIX, namespace=node.get_namespace(), context=node.context,
                              use_global_arguments=False, start_parameter_services=False, enable_rosout=False)
 
 
+Value = TypeVar("Value", bool, int, float, str, list)
+
+
 class FlightNode(Node):
-    """A node of the flight graph: schema parameters, graph parameters, raw wire I/O, lockstep serving.
+    """A node of the flight graph: schema parameters, graph parameters, raw wire I/O, the lockstep protocol.
 
-    Subclasses build their ROS-free component from ``self.flat`` (the declared parameter values),
-    create publishers with :meth:`advertise` and subscriptions with :meth:`listen`, implement
-    ``_advance()`` (do every step whose inputs are complete, stamping ``last_progress``; a no-op until
-    ``ready``), call :meth:`poke` from their handlers once an input is buffered, and call :meth:`serve`
-    from ``run``.
+    A subclass builds its ROS-free component from ``self.flat`` (the declared parameter values), declares its
+    outputs with :meth:`advertise` and its inputs with :meth:`listen`, hands its step function and what each
+    step needs to :meth:`follow`, and calls :meth:`serve` then :meth:`finish` from ``run``.
 
-    Lockstep: ``poke`` advances at once (each input may complete a step). Real time: handlers only
-    buffer; the message that woke the node is followed by *every* message already pending (:meth:`poll`),
-    then the node advances once — a node that fell behind processes its whole backlog in one step over the
-    batch and acts on the newest state instead of working through stale steps one callback at a time (the
-    lag of a burst does not persist).
+    Real time: a wake node's subscription callback (the executor woke it at a message) takes every other
+    pending message at once (:meth:`poll`) before the protocol advances once — a node that fell behind
+    processes its whole backlog in one advance and acts on the newest state instead of working through stale
+    steps one callback at a time. A polling node (``polls_inputs``: the sim, which paces the flight) keeps its
+    subscriptions on an :func:`inputs_node` that no executor serves and polls them itself.
     """
 
-    ready: bool = False
-    #: Real time: True = the node polls its inputs itself (the sim, which paces the flight: they live on an
-    #: :func:`inputs_node`); False = the executor wakes the node at a message and it then takes every other
-    #: pending one at once (:meth:`poll`) before it advances once.
     polls_inputs: bool = False
-    real_time_poll_s: float = REAL_TIME_POLL_S  # real time, polling node: sleep between polls [s]
 
     def __init__(self, node_name: str, sections: Sections, extra: FieldSpecs | None = None) -> None:
         super().__init__(node_name)
         wait_for_parameter_event_subscribers(self)
         self.flat = declare_specs(self, {**sections_specs(sections), **(extra or {})})
-        self.graph: dict[str, Any] = {}
-        for name, (default, text) in GRAPH_PARAMETERS.items():
-            self.graph[name] = self.declare_parameter(name, default, ParameterDescriptor(
-                name=name, description=text, read_only=True)).value
-        self.graph["expected_subscribers"] = parse_expected(list(self.graph["expected_subscribers"]))
-        self.real_time = bool(self.graph["real_time"])
-        self.floor = bool(self.graph["floor"])
+        graph = {name: self.declare_parameter(name, default, ParameterDescriptor(
+            name=name, description=text, read_only=True)).value for name, (default, text) in GRAPH_PARAMETERS.items()}
+        self.expected_subscribers = parse_expected([str(item) for item in graph["expected_subscribers"]])
+        self.startup_timeout_s = float(graph["startup_timeout_s"])
+        self.step_timeout_s = float(graph["step_timeout_s"])
+        self.real_time = bool(graph["real_time"])
+        self.floor = bool(graph["floor"])
         self.source = f"{node_name} parameters"
         self.dt = from_params(RunSettings, self.flat, "", self.source).dt
         self.layouts = layouts()
         self.guard = MessageGuard(self.get_logger())
         self.pubs: dict[str, Publisher] = {}
         self.published: Counter[str] = Counter()
-        self.batches = 0  # real time: advances, each over every input pending at the time
-        self._advance_requested = False
+        self.lockstep: Lockstep  # set by follow()
         self._raw_inputs: RawInputs = []
         # Real time: a polling node keeps its inputs on a companion node the executor does not serve (no event
         # per message is ever queued: rclpy's EventsExecutor runs one event per spin).
         self.inputs_node = inputs_node(self) if self.real_time and self.polls_inputs else None
         self._taking = False
-        self.last_progress = time.monotonic()
+        self._executor: Executor | None = None
+
+    def parameter(self, name: str, kind: type[Value]) -> Value:
+        """The declared value of parameter ``name``, which must be a ``kind`` (TypeError otherwise)."""
+        value = self.flat[name]
+        if not isinstance(value, kind):
+            raise TypeError(f"{self.get_name()}: parameter {name} = {value!r} is not a {kind.__name__}")
+        return value
 
     # ------------------------------------------------------------------ wire
 
-    def advertise(self, topic: Topic, message_type: type) -> Publisher:
-        """A publisher of ``topic`` (its QoS by the run mode); publish payloads with :meth:`send`."""
-        publisher = self.create_publisher(message_type, topic.name, qos_for(topic, self.real_time))
-        self.pubs[topic.name] = publisher
-        return publisher
+    def advertise(self, topic: Topic, message_type: type) -> None:
+        """Declare an output: a publisher of ``topic`` (its QoS by the run mode); publish payloads with :meth:`send`."""
+        self.pubs[topic.name] = self.create_publisher(message_type, topic.name, qos_for(topic, self.real_time))
 
     def send(self, topic: Topic, payload: bytes) -> None:
         """Publish a pre-built CDR payload on ``topic`` and count it."""
         self.pubs[topic.name].publish(payload)
         self.published[topic.name] += 1
 
-    def listen(self, topic: Topic, message_type: type, kind: str | None, handler: Handler) -> None:
-        """Subscribe raw to ``topic``: each payload is decoded with the topic's layout, its stamp put on the step
-        grid and (with ``kind``) validated; a bad message is dropped and counted, a good one goes to
-        ``handler(k, values)``. Topics without a fixed layout hand the raw payload to ``handler(0, payload)``."""
-        layout = self.layouts.get(topic.name)
-        name = topic.name
-        guard = self.guard
-        dt = self.dt
+    def listen(self, topic: Topic, message_type: type, kind: str | None, *, slack: int = UNLIMITED, every: int = 1,
+               policy: Policy = Policy.WAIT, watermark: bool = False,
+               stale: StaleHandler | None = None) -> StampedInput:
+        """Declare an input: subscribe raw to ``topic`` and buffer its messages by stamp (validated as ``kind``;
+        the options are :class:`~ea_ros.lockstep.StampedInput`'s). Each new message pokes the protocol."""
+        source = StampedInput(topic.name, self.layouts[topic.name], self.dt, self.guard, kind=kind, slack=slack,
+                              every=every, policy=policy, watermark=watermark, stale=stale, real_time=self.real_time)
 
         def on_payload(payload: bytes) -> None:
-            if layout is None:
-                handler(0, payload)  # type: ignore[arg-type]
-                return
-            try:
-                stamp, values = layout.decode(payload)
-            except PayloadLayoutError as err:
-                guard.drop(name, str(err).split(": ", 1)[-1])
-                return
-            try:
-                k = step_of_stamp(stamp, dt)
-            except ValueError as err:
-                guard.drop(name, str(err))
-                return
-            if kind is not None:
-                reason = validate(kind, values, layout.field_names)
-                if reason:
-                    guard.drop(name, reason)
-                    return
-            handler(k, values)
+            if source.receive(payload):
+                self.lockstep.poke()
 
+        self._subscribe(topic, message_type, on_payload)
+        return source
+
+    def follow(self, step: StepFunction, needs: Needs, *, end: int, stride: int = 1,
+               catch_up: CatchUp = CatchUp.EACH, follows_manifest: bool = True,
+               on_start: Callable[[], None] | None = None) -> Lockstep:
+        """Hand the node's step function and what each step needs to the protocol (ea_ros.lockstep.Lockstep);
+        ``follows_manifest``: also subscribe the sim's done manifest, which ends the node."""
+        self.lockstep = Lockstep(self.get_name(), self.guard, dt=self.dt, real_time=self.real_time, step=step,
+                                 needs=needs, end=end, stride=stride, catch_up=catch_up,
+                                 follows_manifest=follows_manifest, paced=self.polls_inputs, on_start=on_start,
+                                 step_timeout_s=self.step_timeout_s, startup_timeout_s=self.startup_timeout_s)
+        if follows_manifest:
+            self._subscribe(SIM_STEP, DiagnosticArray, self.lockstep.on_manifest)
+        return self.lockstep
+
+    def _subscribe(self, topic: Topic, message_type: type, on_payload: Callable[[bytes], None]) -> None:
         def on_message(payload: bytes) -> None:  # real time, woken by the executor: take the whole backlog
             on_payload(payload)
             if self._taking:
@@ -306,7 +320,7 @@ class FlightNode(Node):
                 self.poll()
             finally:
                 self._taking = False
-            self._advance_if_requested()
+            self.lockstep.advance_if_requested()
 
         owner = self if self.inputs_node is None else self.inputs_node
         callback = on_message if self.real_time and self.inputs_node is None else on_payload
@@ -324,7 +338,7 @@ class FlightNode(Node):
         """
         return take_pending(self._raw_inputs)
 
-    # ------------------------------------------------------------------ serving
+    # ------------------------------------------------------------------ serving (ea_ros.lockstep.Wire)
 
     def matched_subscribers(self, topic: str) -> int:
         """A lower bound on the subscriptions of the flight's own nodes (same namespace) matched to ``topic``.
@@ -335,15 +349,15 @@ class FlightNode(Node):
         """
         return graph_subscriptions(self, self.pubs[topic], self.resolve_topic_name(topic))
 
-    def wait_for_subscribers(self, executor: Any) -> None:
+    def wait_for_subscribers(self) -> None:
         """Spin until every publisher has its expected number of matched subscriptions of the graph's nodes
         (RuntimeError naming the topics still short at the timeout)."""
-        expected = self.graph["expected_subscribers"]
-        timeout_s = self.graph["startup_timeout_s"]
+        timeout_s = self.startup_timeout_s
         deadline = time.monotonic() + timeout_s
+        gc.collect()  # the node is built: collect its start-up garbage while discovery runs, not after the gate
         while True:
             missing = {}
-            for topic, n in expected.items():
+            for topic, n in self.expected_subscribers.items():
                 if topic in self.pubs:
                     have = self.matched_subscribers(topic)
                     if have < n:
@@ -351,7 +365,6 @@ class FlightNode(Node):
             if not missing:
                 # Everything alive now lives for the whole flight: keep it out of the cyclic collector,
                 # whose full passes over it would otherwise pause a real-time step by milliseconds.
-                gc.collect()
                 gc.freeze()
                 return
             if time.monotonic() > deadline:
@@ -361,7 +374,7 @@ class FlightNode(Node):
                         if absent else "")
                 raise RuntimeError(f"{self.get_name()}: start-up timeout after {timeout_s:g} s waiting for {text}"
                                    f"{hint}")
-            spin(executor, 0.01)
+            self.spin(0.01)
 
     def _absent_subscribers(self, topics: Mapping[str, object]) -> list[str]:
         """The graph nodes that should subscribe one of ``topics`` (ea_ros.topics) but are not discovered at all."""
@@ -376,8 +389,16 @@ class FlightNode(Node):
             wanted |= {f"ea_{role.value}" for role in roles if role != Role.REPLAY}
         return sorted(wanted - present)
 
-    def _advance(self) -> None:
-        raise NotImplementedError
+    def spin(self, timeout_s: float) -> None:
+        """Serve the node's executor once (see :func:`spin`)."""
+        assert self._executor is not None, "serve() first"
+        spin(self._executor, timeout_s)
+
+    def serve(self, executor: Executor) -> None:
+        """Run the protocol on ``executor``: match the subscribers, then every step of the flight
+        (ea_ros.lockstep.Lockstep.serve; RuntimeError naming what a step waited for at its timeout)."""
+        self._executor = executor
+        self.lockstep.serve(self)
 
     def destroy_node(self) -> None:
         """Destroy the real-time inputs node with this one."""
@@ -386,42 +407,9 @@ class FlightNode(Node):
             self.inputs_node = None
         super().destroy_node()
 
-    def _advance_if_requested(self) -> None:
-        if self._advance_requested and self.ready:
-            self._advance_requested = False
-            self.batches += 1
-            self._advance()
-
-    def poke(self) -> None:
-        """An input was buffered: advance now (lockstep) or once every pending input is taken (real time)."""
-        if self.real_time:
-            self._advance_requested = True
-        else:
-            self._advance()
-
-    def serve(self, executor: Any, done: Callable[[], bool], waiting_for: Callable[[], str]) -> None:
-        """Match the subscribers, then spin until ``done()``; a step that makes no progress for
-        ``step_timeout_s`` raises RuntimeError naming what the node is ``waiting_for()``."""
-        self.wait_for_subscribers(executor)
-        self.ready = True
-        self._advance()
-        started = self.last_progress = time.monotonic()
-        step_timeout = self.graph["step_timeout_s"]
-        while not done():
-            spin(executor, 0.05)
-            if self.real_time:
-                self._advance_if_requested()
-            # the first step may wait for a slow start of the others (loading compiled kernels): start-up timeout
-            timeout = step_timeout if self.last_progress > started else max(step_timeout,
-                                                                             self.graph["startup_timeout_s"])
-            if time.monotonic() - self.last_progress > timeout:
-                raise RuntimeError(f"{self.get_name()}: timeout after {timeout:g} s waiting for {waiting_for()}")
-
-    def finish(self, executor: Any, message: str, linger_s: float = 0.3) -> None:
+    def finish(self, executor: Executor, message: str, linger_s: float = 0.3) -> None:
         """End of a run: wait for every acknowledgement, log the final line, and linger briefly (so the
         recorder takes the final /rosout line before this process goes away)."""
-        from rclpy.duration import Duration
-
         for topic, publisher in self.pubs.items():
             if not publisher.wait_for_all_acked(Duration(seconds=5.0)):
                 self.get_logger().warning(f"not all subscribers acknowledged {topic}")
@@ -431,11 +419,20 @@ class FlightNode(Node):
             spin(executor, 0.02)
 
 
-def _request_stop(signum: int, _frame: Any) -> None:
+class GraphNode(Protocol):
+    """What :func:`spin_node` runs: a node with ``run(executor)`` (an exit code or None) and, optionally,
+    ``close()`` (the recorder closes its bag there)."""
+
+    def run(self, executor: Executor) -> int | None: ...
+
+    def destroy_node(self) -> None: ...
+
+
+def _request_stop(signum: int, _frame: FrameType | None) -> None:
     _STOP_REQUESTS.append(signum)
 
 
-def spin_node(factory: Callable[[], Any], label: str, args: list[str] | None = None) -> int:
+def spin_node(factory: Callable[[], GraphNode], label: str, args: list[str] | None = None) -> int:
     """The standard ``main()`` of a graph node: build it, run it, map failures to exit codes.
 
     ``factory()`` builds the node; its ``run(executor)`` sequences the flight and may return an exit
@@ -447,28 +444,18 @@ def spin_node(factory: Callable[[], Any], label: str, args: list[str] | None = N
     executor is rclpy's EventsExecutor (``EA_EXECUTOR=single`` selects the SingleThreadedExecutor); only
     ``spin_once(timeout_sec=...)`` is used.
     """
-    import signal
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _request_stop)
     signal.signal(signal.SIGTERM, _request_stop)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # a pending SIGINT is delivered now
     code = 0
-    node = None
+    node: GraphNode | None = None
     try:
         if _STOP_REQUESTS:
             raise KeyboardInterrupt(f"signal {_STOP_REQUESTS[0]}")
         node = factory()
-        if os.environ.get("EA_EXECUTOR", "events") == "events":
-            from rclpy.experimental import EventsExecutor
-
-            executor: Any = EventsExecutor()
-        else:
-            executor = SingleThreadedExecutor()
+        assert isinstance(node, Node)
+        executor = EventsExecutor() if os.environ.get("EA_EXECUTOR", "events") == "events" else SingleThreadedExecutor()
         executor.add_node(node)
         code = node.run(executor) or 0
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,10 +1,11 @@
-"""The lockstep protocol's wire formats (ROS-free): stamps on the step grid, payload layouts, manifests, diagnostics.
+"""The lockstep protocol's wire formats (ROS-free): stamps on the step grid, payload layouts, the done manifest.
 
 Every fixed-layout topic travels as pre-built CDR (``ea_bag.codec``): its payload is the stamp plus the
 float vector of its layout in ea_model (ODOM_*, IMU_*, SETPOINT_*, WRENCH_*, ...), so a node encodes and
-decodes a message in a few µs and the
-graph computes on exactly the floats the ROS-free loop uses. The two string-valued topics
-(``sim/step``, ``controller/diagnostics``) are DiagnosticArrays of KeyValue pairs.
+decodes a message in a few µs and the graph computes on exactly the floats the ROS-free loop uses. The two
+string-valued topics are DiagnosticArrays of KeyValue pairs: ``sim/step`` (the done manifest, here) and
+``controller/diagnostics`` (``ea_controller.diagnostics``). How the nodes step on these messages is
+``ea_ros.lockstep``.
 """
 
 from __future__ import annotations
@@ -127,14 +128,6 @@ def manifest_from_values(values: Mapping[str, str]) -> Manifest | None:
 def decode_manifest(payload: bytes) -> Manifest | None:
     """The done manifest of a sim/step payload (None for anything else)."""
     return manifest_from_values(decode_diagnostics(payload)[1])
-
-
-# ------------------------------------------------------------------------------------ controller diagnostics
-
-
-
-
-
 
 
 # ------------------------------------------------------------------------------------ progress file

@@ -16,7 +16,7 @@ from importlib import import_module
 CORE_PACKAGES = ("ea_model", "ea_sim", "ea_estimator", "ea_reference", "ea_controller", "ea_bag", "ea_analysis")
 # the ROS-free modules of ea_ros (node_support is the rclpy side) and of ea_bringup (the rest record,
 # replay or bridge the graph)
-CORE_MODULES = ("ea_ros.topics", "ea_ros.protocol", "ea_ros.validation",
+CORE_MODULES = ("ea_ros.topics", "ea_ros.protocol", "ea_ros.validation", "ea_ros.lockstep",
                 "ea_flight.flight_config", "ea_bringup.closed_loop", "ea_flight.record", "ea_bringup.flight",
                 "ea_bringup.graph", "ea_bringup.warmup")
 

@@ -64,7 +64,8 @@ def _ns(stamp: object) -> int:
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10**7), st.dictionaries(st.sampled_from(["clock", "imu", "position", "velocity", "cmd",
                                                                "sim/ground_truth"]), st.integers(0, 10**7)),
-       st.text(alphabet=st.characters(blacklist_characters="\x00"), max_size=40),  # ROS strings hold no NUL
+       # ROS strings are UTF-8 without NUL: no NUL, no lone surrogates (not encodable)
+       st.text(alphabet=st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)), max_size=40),
        st.integers(0, 10**6), st.integers(0, 10**6), st.floats(0, 1e3), st.booleans())
 def test_done_manifest_round_trip(steps: int, counts: dict[str, int], reason: str, late: int, control: int,
                                   lag: float, real_time: bool) -> None:

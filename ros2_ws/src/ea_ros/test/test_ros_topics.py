@@ -86,9 +86,10 @@ class SubscriptionProbe:
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, dict[str, int]]]:
     out = tmp_path_factory.mktemp("topics") / "flight"
     with SubscriptionProbe(FLIGHT_DOMAIN, GRAPH_TOPICS) as probe:
-        # 1 s, not less: the replay of it must live long enough for the probe's own discovery to see its
-        # subscriptions under load (a 0.3 s replay was missed once in a loaded CI run: odom 1 of 2)
-        result = fly(flight_config("paper_text", {"controller.mode": "ea"}), 1.0, "graph", out,
+        # 4 s, not less: the replay of it must live long enough for the probe's own discovery to see its
+        # subscriptions (a 0.3 s replay was missed once in a loaded CI run: odom 1 of 2; since start-up got
+        # faster a 1 s replay runs ~150 ms with every subscription matched, and the probe missed it too)
+        result = fly(flight_config("paper_text", {"controller.mode": "ea"}), 4.0, "graph", out,
                      domain_id=FLIGHT_DOMAIN)
     assert result.recording is not None
     yield result.recording, dict(probe.largest)

@@ -4,8 +4,10 @@
   line for line, but for its stamp (command and revision) and the line naming the CSV it was rebuilt from;
   and the aggregate CSVs byte for byte. So a hand-edited number on a page, or a CSV re-flown without its
   page, fails here. The figures are not drawn (they are PNGs of the same rows, slow to draw).
-* ``read_csv`` gives back what ``write_csv`` was given (types included), so aggregating a committed CSV is
+* ``read_runs_csv`` gives back what ``write_csv`` was given (types included), so aggregating a committed CSV is
   aggregating the score rows.
+* The public code's page is the rebuild of its committed CSV too, and no rebuild (nor any module of
+  ea_analysis) imports anything that flies.
 * Every table of every committed page has a 'stopped' column of 'k of n' cells under the line that says
   the means include them; the counts of the main tables equal the stopped flights of ``runs.csv`` counted
   here with the csv module.
@@ -18,16 +20,20 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import re
 import shutil
+import subprocess
+import sys
 from collections import Counter
 from pathlib import Path
-from typing import Any
 
 import pytest
-from ea_analysis import indi_study, results_page, sweep_report
+from ea_analysis import indi_cells, indi_page, indi_tables, public_code_page, results_page, sweep_page
+from ea_analysis.rebuild import REBUILT_SETTING
+from ea_analysis.run_rows import RunRow, read_runs_csv, write_csv
 from ea_analysis.statistics import STOPPED_NOTE
-from ea_experiments.sweep import aggregate, nees_table, read_csv, write_csv
+from ea_analysis.sweep_tables import aggregate, nees_table
 
 ROOT = Path(__file__).resolve().parents[4]
 RESULTS, DOCS = ROOT / "results", ROOT / "docs"
@@ -37,11 +43,11 @@ STOP_CELL = re.compile(r"^(—|\d+ of \d+( / \d+ of \d+)?)$")
 
 def _no_figures(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every figure function returns its path without drawing (the pages only name the figures)."""
-    def path_only(*args: Any) -> Path:
-        return Path(args[-1])
+    def path_only(*args: object) -> Path:
+        return Path(str(args[-1]))
 
-    for module, names in ((results_page, ("rmse_vs_speed_figure", "nees_per_run_figure")),
-                          (indi_study, ("mismatch_figure", "mass_figure", "disturbance_figure"))):
+    for module, names in ((sweep_page, ("rmse_vs_speed_figure", "nees_per_run_figure")),
+                          (indi_page, ("mismatch_figure", "mass_figure", "disturbance_figure"))):
         for name in names:
             monkeypatch.setattr(module, name, path_only)
 
@@ -49,7 +55,7 @@ def _no_figures(monkeypatch: pytest.MonkeyPatch) -> None:
 def _comparable(text: str) -> list[str]:
     """The page's lines but its stamp and the 'pages rebuilt from' setting."""
     return [line for line in text.splitlines()
-            if not STAMP.match(line) and not line.startswith(f"* {sweep_report.REBUILT_SETTING}:")]
+            if not STAMP.match(line) and not line.startswith(f"* {REBUILT_SETTING}:")]
 
 
 def _rebuild(name: str, tmp: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[Path, Path]:
@@ -61,13 +67,13 @@ def _rebuild(name: str, tmp: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[Pat
         shutil.copytree(DOCS / "figures" / "results", tmp / "docs" / "figures" / "results")
     printed: list[str] = []
     if name == "indi":
-        code = indi_study.rebuild_pages(indi_study.StudyOptions(out=out, page=page, workers=1), "test",
-                                        source / "runs.csv", printed.append)
+        code = indi_page.rebuild_pages(indi_page.IndiPageOptions(out=out, page=page), "test", source / "runs.csv",
+                                       printed.append)
     else:
-        options = sweep_report.SweepOptions(out=out, page=page, workers=1)
+        options = sweep_page.SweepPageOptions(out=out, page=page)
         if name == "paper_length":
-            options = sweep_report.study_options("paper-length", options)
-        code = sweep_report.rebuild_pages(options, "test", source / "runs.csv", printed.append)
+            options = sweep_page.study_page_options("paper-length", options)
+        code = sweep_page.rebuild_pages(options, "test", source / "runs.csv", printed.append)
     assert code == 0, printed
     return page, out
 
@@ -87,17 +93,58 @@ def test_committed_page_is_the_rebuild_of_its_committed_csv(name: str, tables: t
         assert (out / table).read_bytes() == (source / table).read_bytes(), table
 
 
-def test_read_csv_gives_back_what_write_csv_was_given(tmp_path: Path) -> None:
+def test_committed_public_code_page_is_the_rebuild_of_its_csv(tmp_path: Path) -> None:
+    rows = public_code_page.rebuild_page("test", tmp_path / "public_code.md", RESULTS / "public_code.csv", RESULTS)
+    assert rows is not None and len(rows) == 2
+    assert _comparable((tmp_path / "public_code.md").read_text()) == _comparable((DOCS / "public_code.md").read_text())
+    public_code_page.write_noise_free_csv(rows, tmp_path / "public_code.csv")
+    assert (tmp_path / "public_code.csv").read_bytes() == (RESULTS / "public_code.csv").read_bytes()
+
+
+FLYING = ("ea_bringup", "ea_experiments", "rclpy")
+"""Packages that fly (or talk to the ROS graph): nothing of ea_analysis, and no rebuild, may import them."""
+
+
+def test_no_analysis_module_imports_anything_that_flies() -> None:
+    """Every module of ea_analysis imported in a fresh interpreter: none of :data:`FLYING` among sys.modules."""
+    code = ("import importlib, pkgutil, sys, ea_analysis\n"
+            "for info in pkgutil.iter_modules(ea_analysis.__path__):\n"
+            "    importlib.import_module(f'ea_analysis.{info.name}')\n"
+            f"print(sorted(m for m in sys.modules if m.split('.')[0] in {FLYING!r}))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("script", ["sweep.py", "study.py", "public_code.py"])
+def test_pages_only_command_imports_nothing_that_flies(script: str, tmp_path: Path) -> None:
+    """The --pages-only path of each command (here on a CSV that does not exist: it stops with exit 2 after
+    loading what a rebuild loads) imports none of :data:`FLYING` (``-X importtime`` lists every import)."""
+    missing = tmp_path / "missing.csv"
+    flags = (["--csv", str(missing)] if script == "public_code.py" else ["--runs-csv", str(missing), "--out",
+                                                                         str(tmp_path / "results")])
+    env = dict(os.environ, EA_BOOTSTRAPPED="1")
+    done = subprocess.run([sys.executable, "-X", "importtime", str(ROOT / "scripts" / script), "--pages-only",
+                           "--page", str(tmp_path / "page.md"), *flags], capture_output=True, text=True, env=env,
+                          timeout=120)
+    assert done.returncode == 2, done.stdout + done.stderr[-2000:]
+    imported = [line.split("|")[-1].strip() for line in done.stderr.splitlines() if line.startswith("import time:")]
+    assert "ea_analysis" in imported
+    assert [m for m in imported if m.split(".")[0] in FLYING] == []
+    assert not (tmp_path / "page.md").exists()
+
+
+def test_read_runs_csv_gives_back_what_write_csv_was_given(tmp_path: Path) -> None:
     rows = [{"name": "a/seed0", "preset": "paper_text", "seed": 0, "value": 46.3, "duration_s": 0.1 + 0.2,
              "stopped": "diverged at t = 1 s", "label": "", "overrides": {"sim.disturbance.force_n": [0.5, 0.0, 0.0]},
              "segments": [{"mode": "ea", "from_s": 0.0}], "real_time": False, "period_s": None, "git_revision": "1e5"},
             {"name": "b/seed1", "preset": "paper_code", "seed": 1, "value": 10.0, "duration_s": 1e-300,
              "stopped": None, "label": "model/matched/estimate", "overrides": {}, "segments": [], "real_time": True,
              "period_s": 10.0, "git_revision": "cdef41c"}]
-    back = read_csv(write_csv(rows, tmp_path / "runs.csv"))
+    back = read_runs_csv(write_csv(rows, tmp_path / "runs.csv"))
     for row, read in zip(rows, back, strict=True):
         expected = {**row, "stopped": row["stopped"] or ""}  # None and '' are both 'did not stop' in a CSV
-        assert read == expected
+        assert dict(read) == expected
         assert [type(v) for v in read.values()] == [type(v) for v in expected.values()]
 
 
@@ -186,46 +233,49 @@ def test_indi_cell_table_counts_the_stopped_flights_of_the_csv() -> None:
     assert any(not c[5].startswith("0 of") for c in cells)  # the torque cells: 20 of 20 diverged
 
 
-def _made_up_rows() -> list[dict[str, Any]]:
+def _made_up_rows() -> list[RunRow]:
     """Three seeds per mode at one period; seeds 1 and 2 of the baseline and seed 2 of EA stopped early."""
-    rows = []
+    rows: list[RunRow] = []
     for mode in ("baseline", "ea"):
         for seed in range(3):
             stopped = (mode == "baseline" and seed > 0) or (mode == "ea" and seed == 2)
-            rows.append({"name": f"{mode}/seed{seed}", "label": "", "preset": "paper_text", "reference": "lemniscate",
-                         "value": 20.0, "mode": mode, "seed": seed, "planned_duration_s": 20.0,
-                         "stopped": "diverged at t = 3 s" if stopped else None, "mean_speed_mps": 1.6,
-                         "max_speed_mps": 2.4, "saturation_fraction": 0.0, "nees_pose_nees_mean": 6.0,
-                         "nees_twist_nees_mean": 6.0, "nees_pose_in_band": 0.95, "nees_twist_in_band": 0.95,
-                         **{m: 0.1 * (1 + seed) + (0.01 if mode == "ea" else 0.0)
-                            for m in ("est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_horizontal_rmse_m",
-                                      "trk_vertical_rmse_m", "trk_yaw_rmse_deg", "perceived_trk_pos_rmse_m")}})
+            error = 0.1 * (1 + seed) + (0.01 if mode == "ea" else 0.0)
+            rows.append(RunRow(name=f"{mode}/seed{seed}", label="", preset="paper_text", reference="lemniscate",
+                               value=20.0, mode=mode, seed=seed, planned_duration_s=20.0, overrides={},
+                               duration_s=20.0, stopped="diverged at t = 3 s" if stopped else None,
+                               mean_speed_mps=1.6, max_speed_mps=2.4, saturation_fraction=0.0,
+                               nees_pose_nees_mean=6.0, nees_twist_nees_mean=6.0, nees_pose_in_band=0.95,
+                               nees_twist_in_band=0.95, est_pos_rmse_m=error, est_yaw_rmse_deg=error,
+                               trk_pos_rmse_m=error, trk_horizontal_rmse_m=error, trk_vertical_rmse_m=error,
+                               trk_yaw_rmse_deg=error, perceived_trk_pos_rmse_m=error))
     return rows
 
 
 def test_the_tables_count_made_up_stops(tmp_path: Path) -> None:
     rows = _made_up_rows()
     aggregates = aggregate(rows)
-    assert (aggregates[0]["baseline_stopped"], aggregates[0]["ea_stopped"]) == (2, 1)
+    assert (aggregates[0].modes["baseline"].stopped, aggregates[0].modes["ea"].stopped) == (2, 1)
     # the means include the stopped flights: the plain mean over all three seeds
-    assert math.isclose(aggregates[0]["baseline_trk_pos_rmse_m_mean"], 0.2)
+    assert math.isclose(aggregates[0].modes["baseline"].mean("trk_pos_rmse_m"), 0.2)
     nees = nees_table(rows)
     assert [(n["mode"], n["stopped"], n["runs"]) for n in nees] == [("baseline", 2, 3), ("ea", 1, 3)]
     figure = tmp_path / "figure.png"
-    page = results_page.write_page("test", tmp_path / "page.md", aggregates, nees, {}, {"rmse": figure, "nees": figure},
-                                   rows=rows, checks=[{"name": "baseline/seed1", "fields_compared": 1,
-                                                       "differing": []}])
+    page = results_page.write_page("test", tmp_path / "page.md", aggregates, nees, {},
+                                   results_page.SweepFigures(rmse=figure, nees=figure), rows=rows,
+                                   checks=[{"name": "baseline/seed1", "fields_compared": 1, "differing": [],
+                                            "differences": {}}])
     text = page.read_text()
     assert "| 20 | 1.60 / 2.40 | trk. pos [m] | 0.2 ± 0.1 | 0.21 ± 0.1 | 2 of 3 / 1 of 3 |" in text
     assert "| paper_text | lemniscate | 20 | ea | 3 | 1 of 3 |" in text
     assert "| baseline/seed1 | 1 of 1 | 1 | identical |" in text
     assert "2 of 3 baseline and 1 of 3 EA flights stopped early (in the means)" in text
     # the INDI tables, on the same rows as one cell of the study (each source its own copy)
-    cells = [c for c in indi_study.default_cells() if c.preset == "paper_text" and c.period_s == 20.0
+    cells = [c for c in indi_cells.default_cells() if c.preset == "paper_text" and c.period_s == 20.0
              and c.perturbation.kind == "matched" and c.state_source == "estimate"]
-    study_rows = [{**r, "label": c.label, "duration_s": 3.0 if r["stopped"] else 20.0} for c in cells for r in rows]
-    cell_rows, source_rows = indi_study.aggregate(study_rows, cells)
-    model_line = next(line for line in indi_study.cell_table(cell_rows) if "| matched |" in line)
+    study_rows = [RunRow(**{**r, "label": c.label, "duration_s": 3.0 if r["stopped"] else 20.0})
+                  for c in cells for r in rows]
+    cell_rows, source_rows = indi_tables.aggregate(study_rows, cells)
+    model_line = next(line for line in indi_page.cell_table(cell_rows) if "| matched |" in line)
     assert model_line.split(" | ")[5] == "2 of 3 / 1 of 3"
     assert all(" | 3 | 2 of 3 / 2 of 3 | " in line or " | 3 | 1 of 3 / 1 of 3 | " in line
-               for line in indi_study.source_table(source_rows)[4:])
+               for line in indi_page.source_table(source_rows)[4:])
