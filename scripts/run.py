@@ -167,11 +167,6 @@ def main(argv: list[str]) -> int:
     from ea_model.config import ConfigError
     from ea_ros.topics import Role
 
-    # From here on Ctrl-C raises KeyboardInterrupt (until now _env's quiet handler exited 130): it must always
-    # stop the flight, even when a parent started us with SIGINT ignored (background jobs of
-    # non-interactive shells); the graph then stops every child by PID.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-
     args = parse_args(argv)
     roles = tuple(n.strip() for n in args.nodes.split(",") if n.strip())
     unknown = [n for n in roles if n not in NODE_NAMES]
@@ -213,6 +208,11 @@ def main(argv: list[str]) -> int:
     if args.backend == "core" and (args.real_time or args.namespace or args.foxglove is not None):
         print("run.py: --real-time, --namespace and --foxglove need the node graph (--backend graph)", file=sys.stderr)
         return 2
+    # From here on Ctrl-C raises KeyboardInterrupt (until now _env's quiet handler exited 130: set-up, including
+    # the kernels' first load, started nothing that needs stopping): it must always stop the flight, even when a
+    # parent started us with SIGINT ignored (background jobs of non-interactive shells); the graph then stops
+    # every child by PID.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     out = args.out or default_out_dir(config.controller.mode.value)
     progress = None if args.quiet else ProgressLine(args.real_time)
     bridge = None

@@ -12,6 +12,7 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-coverage</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <!-- workspace packages that only the tests import are not declared: colcon orders packages by
        test dependencies too, and those packages depend on this one (a cycle) -->

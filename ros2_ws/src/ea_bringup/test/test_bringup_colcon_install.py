@@ -69,7 +69,7 @@ ROSDEP_KEYS = {
     "numba": "python3-numba", "zstandard": "python3-zstandard", "lz4": "python3-lz4", "mcap": "python3-mcap-pip",
     "mcap_ros2": "mcap-ros2-support", "control": "python-control-pip", "dask": "python3-dask",
     "foxglove": "python3-foxglove-sdk-pip", "pytest": "python3-pytest", "hypothesis": "python3-hypothesis",
-    "rosbags": "python3-rosbags-pip", "websockets": "python3-websockets",
+    "rosbags": "python3-rosbags-pip", "websockets": "python3-websockets", "coverage": "python3-coverage",
 }
 #: Keys declared although rosdep (rosdistro, 2026-08) has no entry yet -> the pip requirement that provides them.
 KEYS_WITHOUT_ROSDEP_ENTRY = {
@@ -436,7 +436,7 @@ def test_each_package_imports_with_only_its_declared_dependencies(colcon_install
 def test_package_xml_declares_every_import() -> None:
     """ast: each package's imports (module code: exec_depend; tests: exec or test_depend) under their rosdep keys."""
     packages = {p.name for p in _package_dirs()}
-    stdlib = set(sys.stdlib_module_names)
+    stdlib = set(sys.stdlib_module_names) | {"_typeshed"}  # _typeshed: type checkers' stdlib stubs (TYPE_CHECKING)
     requirements = (REPO / "requirements.txt").read_text().lower()
     problems: list[str] = []
     imported_workspace: set[tuple[str, str]] = set()
