@@ -288,8 +288,8 @@ class Lockstep:
         self.skipped = 0  # real time, NEWEST: steps jumped over
         self.lost = 0  # real time: LOSSY messages a step went on without
         self.flight_start_s = 0.0  # paced: wall time the samples of t_0 are due (the wall clock starts there)
+        self.under_way = False  # the sim ran its first step (see check_timeout)
         self.last_progress = clock()
-        self._progress_since = self.last_progress  # last_progress at start: a step after it is progress
         self._requested = False
 
     # ------------------------------------------------------------------ state
@@ -342,10 +342,12 @@ class Lockstep:
             return
         if manifest is not None:
             self.done = manifest
-            self.poke()
+            self.poke(manifest.steps)
 
-    def poke(self) -> None:
-        """An input was buffered: advance now (lockstep) or once the whole backlog is taken (real time)."""
+    def poke(self, step: int = 0) -> None:
+        """An input of ``step`` was buffered: advance now (lockstep) or once the whole backlog is taken (real time)."""
+        if step > 0 and not self.under_way:  # stamped after t_0: the sim ran its first step
+            self._get_under_way()
         if self.k >= self.limit:  # only the manifest is missing: an input shows the flight goes on
             self.last_progress = self.clock()
         if self.real_time:
@@ -368,7 +370,7 @@ class Lockstep:
         if self.on_start is not None:
             self.on_start()
         self.advance()
-        self.last_progress = self._progress_since = self.clock()
+        self.last_progress = self.clock()
 
     def advance(self) -> int:
         """Run every step that is complete now, by the mode's rules (see the module docstring); the number run."""
@@ -391,6 +393,8 @@ class Lockstep:
         self.k = k + self.stride
         self.steps_run += 1
         self.last_progress = self.clock()
+        if not self.follows_manifest and not self.under_way:  # the sim (or the replay): its first step is done
+            self._get_under_way()
         if reason:
             self.stop_reason = reason
             self.end = self.k
@@ -432,11 +436,20 @@ class Lockstep:
         """Paced: the wall time the samples of step k are due (the wall clock starts when step 0's inputs are in)."""
         return self.flight_start_s + k * self.dt
 
+    def _get_under_way(self) -> None:
+        """The flight is under way: from now on the step timeout applies, counted from here."""
+        self.under_way = True
+        self.last_progress = self.clock()
+
     def check_timeout(self) -> None:
-        """RuntimeError naming what the node waits for if no step was done for the step timeout (before the first
-        step after the start: the start-up timeout, the others may still be loading their compiled kernels)."""
-        progressed = self.last_progress > self._progress_since
-        timeout = self.step_timeout_s if progressed else max(self.step_timeout_s, self.startup_timeout_s)
+        """RuntimeError naming what the node waits for if no step was done for the step timeout.
+
+        Until the flight is under way (the sim ran its first step: a follower received an input stamped after
+        t_0) the start-up timeout applies instead: every node may still be loading its compiled kernels, and
+        a follower that ran every step the samples of t_0 allow (the estimator's steps up to the next IMU
+        sample) waits on the sim's first step, which waits on every other node's first command.
+        """
+        timeout = self.step_timeout_s if self.under_way else max(self.step_timeout_s, self.startup_timeout_s)
         if self.clock() - self.last_progress > timeout:
             raise RuntimeError(f"{self.name}: timeout after {timeout:g} s at t = {self.k * self.dt:.3f} s waiting "
                                f"for {self.waiting_for()}")

@@ -292,7 +292,7 @@ class FlightNode(Node):
 
         def on_payload(payload: bytes) -> None:
             if source.receive(payload):
-                self.lockstep.poke()
+                self.lockstep.poke(source.newest)
 
         self._subscribe(topic, message_type, on_payload)
         return source

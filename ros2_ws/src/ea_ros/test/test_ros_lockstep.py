@@ -273,3 +273,28 @@ def test_a_step_timeout_names_what_is_missing_and_whom_it_suspects() -> None:
     assert message.startswith("ea_sim: timeout after 5 s at t = 0.000 s waiting for cmd(step 0)"), message
     assert message.endswith("suspect ea_controller"), message
     assert 5.0 < wire.now < 5.2
+
+
+def test_a_follower_waiting_on_the_sims_first_step_gets_the_start_up_timeout() -> None:
+    """The estimator's case: the samples of t_0 let it run steps 0..9, then it needs imu(10), which comes only
+    after the sim's first step, which waits for every node's first command (kernels loading under load). That
+    wait gets the start-up timeout; once an input stamped after t_0 arrives the step timeout applies, from then."""
+    imu = _input("imu", every=10)
+    lockstep: Lockstep
+
+    def deliver(k: int) -> None:
+        if imu.offer(k, np.zeros(10)):
+            lockstep.poke(k)
+
+    wire = FakeWire([(0.0, lambda: deliver(0)), (4.0, lambda: deliver(10))])
+    step = Recorder()
+    lockstep = Lockstep("ea_estimator", MessageGuard(), dt=DT, real_time=False, step=step,
+                        needs=lambda k: [(imu, k)] if k % 10 == 0 else [], end=30,
+                        step_timeout_s=2.0, startup_timeout_s=5.0, clock=wire.clock, sleep=wire.sleep)
+    with pytest.raises(RuntimeError) as failure:
+        lockstep.serve(wire)
+    # steps 0..19 ran (imu(10) came 4 s in: past the step timeout, inside the start-up one); imu(20) never came
+    assert [k for k, _ in step.calls] == list(range(20)) and lockstep.under_way
+    message = str(failure.value)
+    assert message.startswith("ea_estimator: timeout after 2 s at t = 0.020 s waiting for imu(step 20)"), message
+    assert 6.0 < wire.now < 6.2  # the step timeout counted from imu(10), not from the start
