@@ -23,6 +23,22 @@ def _exit_quietly(signum: int, _frame: object) -> None:
     os._exit(128 + signum)
 
 
+def warn_about_system_ros() -> None:
+    """Say so (once, on stderr) when a system ROS 2 is sourced: this project replaces AMENT_PREFIX_PATH with its
+    own environment for its processes, rather than mixing two ROS installations silently."""
+    if os.environ.get("EA_SYSTEM_ROS_WARNED") == "1":
+        return
+    os.environ["EA_SYSTEM_ROS_WARNED"] = "1"
+    foreign = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+               if p and Path(p).resolve() != VENV.resolve()]
+    if foreign or os.environ.get("ROS_DISTRO"):
+        sourced = ", ".join(foreign) or f"ROS_DISTRO={os.environ['ROS_DISTRO']}"
+        print(f"{Path(sys.argv[0]).name}: note: a system ROS 2 is sourced ({sourced}); this project's processes use "
+              f"their own ROS 2 from {VENV} instead (AMENT_PREFIX_PATH replaced). Your ROS tools can still join a "
+              "run: same ROS_DOMAIN_ID (printed at start), ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, Fast DDS.",
+              file=sys.stderr)
+
+
 def ensure_environment() -> None:
     """Bootstrap (idempotent, fast when up to date), re-exec in the venv, export the ROS env.
 
@@ -31,6 +47,7 @@ def ensure_environment() -> None:
     the same process group, gets the same signal).
     """
     signal.signal(signal.SIGINT, _exit_quietly)
+    warn_about_system_ros()
     if os.environ.get("EA_BOOTSTRAPPED") != "1":
         subprocess.run(["bash", str(ROOT / "scripts" / "bootstrap.sh")], check=True)
         os.environ["EA_BOOTSTRAPPED"] = "1"

@@ -215,6 +215,11 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     out = args.out or default_out_dir(config.controller.mode.value)
     progress = None if args.quiet else ProgressLine(args.real_time)
+    if args.backend == "graph" and not args.quiet:
+        namespace = f", namespace /{args.namespace}" if args.namespace else ""
+        print(f"run.py: ROS_DOMAIN_ID {domain_id}, discovery LOCALHOST{namespace}: another rclpy process joins with "
+              f"ROS_DOMAIN_ID={domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (source scripts/env.sh)",
+              file=sys.stderr)
     bridge = None
     try:
         if args.foxglove is not None:

@@ -18,6 +18,8 @@
   <exec_depend>sensor_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- no rosdep key yet; pip: filterpy (test-only oracle of the UKF, pinned in requirements-test.txt) -->
+  <test_depend>python3-filterpy-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -28,7 +28,8 @@ Overrides = tuple[tuple[str, OverrideValue], ...]
 """A job's parameter overrides as sorted (name, value) pairs."""
 
 Metric = Literal["est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_horizontal_rmse_m",
-                 "trk_vertical_rmse_m", "trk_yaw_rmse_deg", "perceived_trk_pos_rmse_m", "saturation_fraction"]
+                 "trk_vertical_rmse_m", "trk_yaw_rmse_deg", "perceived_trk_pos_rmse_m", "saturation_fraction",
+                 "nees_twist_nees_mean"]
 """A per-flight score the tables average over seeds (a column of :class:`RunRow`)."""
 
 

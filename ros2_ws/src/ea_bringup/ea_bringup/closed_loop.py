@@ -22,7 +22,9 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from ea_controller.config import Mode
 from ea_controller.indi import Controller
+from ea_controller.laws import make_controller
 from ea_estimator.ekf import Estimator
+from ea_estimator.kinds import make_estimator
 from ea_flight.flight_config import FlightConfig, params_file_text
 from ea_flight.record import FlightRecord
 from ea_model.timing import StateSource
@@ -47,9 +49,9 @@ def build_components(config: FlightConfig, steps: int) -> FlightComponents:
     dt, seed = config.settings.dt, config.settings.seed
     return FlightComponents(
         simulator=Simulator(dt, steps, config.vehicle, config.plant, config.sensors, config.initial, seed),
-        estimator=Estimator(dt, config.vehicle, config.estimator, config.initial),
+        estimator=make_estimator(dt, config.vehicle, config.estimator, config.initial),
         setpoints=SetpointTable(make_reference(config.reference, config.vehicle), dt),
-        controller=Controller(dt, config.vehicle, config.controller, config.initial),
+        controller=make_controller(dt, config.vehicle, config.controller, config.initial),
     )
 
 

@@ -4,7 +4,8 @@ numba compiles a kernel on its first call (and caches it, ``ea_model.jit``). Wit
 five processes of a graph would each compile the same kernels at once, on a first run or after a
 kernel source changed: a minute of start-up on a small machine, inside the nodes' step timeouts.
 :func:`warm_kernels` flies a few steps of the ROS-free loop for each virtual-input law and sensor
-set and validates one message of each kind, then marks the cache directory warm.
+set, each estimator kind and control law, and validates one message of each kind, then marks the cache
+directory warm.
 """
 
 from __future__ import annotations
@@ -28,6 +29,12 @@ def warm_kernels() -> float:
 
     for preset, mode in (("paper_text", "ea"), ("paper_code", "baseline")):
         run_closed_loop(flight_config(preset, {"controller.mode": mode}), 0.02)
+    for kind in ({"estimator.kind": "ukf"}, {"estimator.kind": "iekf"}, {"estimator.disturbance_states": True}):
+        run_closed_loop(flight_config("paper_text", {"controller.mode": "ea", **kind}), 0.02)
+    for law in ("indi", "geometric"):
+        for awareness in ("additive", "parametric"):
+            run_closed_loop(flight_config("paper_text", {"controller.mode": "ea", "controller.law": law,
+                                                         "controller.awareness": awareness}), 0.02)
     _warm_real_time_batch()
     wire = layouts()
     for kind, topic in (("imu", "imu"), ("position", "position"), ("velocity", "velocity"), ("wrench", "cmd"),

@@ -70,11 +70,13 @@ ROSDEP_KEYS = {
     "mcap_ros2": "mcap-ros2-support", "control": "python-control-pip", "dask": "python3-dask",
     "foxglove": "python3-foxglove-sdk-pip", "pytest": "python3-pytest", "hypothesis": "python3-hypothesis",
     "rosbags": "python3-rosbags-pip", "websockets": "python3-websockets", "coverage": "python3-coverage",
+    "filterpy": "python3-filterpy-pip",
 }
 #: Keys declared although rosdep (rosdistro, 2026-08) has no entry yet -> the pip requirement that provides them.
 KEYS_WITHOUT_ROSDEP_ENTRY = {
     "python3-zstandard": "zstandard", "python3-lz4": "lz4", "python3-mcap-pip": "mcap", "python3-dask": "dask",
     "python3-distributed": "distributed", "python3-foxglove-sdk-pip": "foxglove-sdk",
+    "python3-filterpy-pip": "filterpy",
 }
 #: Imports that need one more key than their own (dask.distributed lives in the `distributed` distribution).
 EXTRA_KEYS = {("dask", "distributed"): "python3-distributed"}
@@ -437,7 +439,8 @@ def test_package_xml_declares_every_import() -> None:
     """ast: each package's imports (module code: exec_depend; tests: exec or test_depend) under their rosdep keys."""
     packages = {p.name for p in _package_dirs()}
     stdlib = set(sys.stdlib_module_names) | {"_typeshed"}  # _typeshed: type checkers' stdlib stubs (TYPE_CHECKING)
-    requirements = (REPO / "requirements.txt").read_text().lower()
+    requirements = "".join((REPO / name).read_text().lower() for name in ("requirements.txt",
+                                                                         "requirements-test.txt"))
     problems: list[str] = []
     imported_workspace: set[tuple[str, str]] = set()
     for package_dir in _package_dirs():
@@ -469,7 +472,7 @@ def test_package_xml_declares_every_import() -> None:
         for key in sorted((declared["exec"] | declared["test"]) & set(KEYS_WITHOUT_ROSDEP_ENTRY)):
             pip_name = KEYS_WITHOUT_ROSDEP_ENTRY[key]
             if f"{pip_name}==" not in requirements:
-                problems.append(f"{package}: {key} (no rosdep entry) needs {pip_name} pinned in requirements.txt")
+                problems.append(f"{package}: {key} (no rosdep entry) needs {pip_name} pinned (requirements*.txt)")
             if f"no rosdep key yet; pip: {pip_name}" not in xml_text:
                 problems.append(f"{package}: {key} needs the comment 'no rosdep key yet; pip: {pip_name} ...'")
     for edge, why in KNOWN_UNDECLARED.items():

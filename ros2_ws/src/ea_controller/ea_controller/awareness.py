@@ -6,13 +6,20 @@ major) as the estimator publishes it, so the controller needs nothing else from 
 
 Σ̄ = D^-1/2 Σ D^-1/2 is its correlation matrix (unit diagonal). Δ = (I - Σ̄) ẋ̂ therefore has
 no diagonal part: Δ = -offdiag(Σ̄) ẋ̂. It vanishes when the estimation errors are uncorrelated
-(Σ diagonal, whatever the variances) and grows with the cross-correlations.
+(Σ diagonal, whatever the variances) and grows with the cross-correlations. Being a function of Σ̄ alone,
+it does not vanish as the uncertainty does: Σ -> c Σ with c -> 0 leaves Σ̄, hence Δ, unchanged.
+
+Parametric awareness (``controller.awareness = parametric``, section "Parametric Awareness") instead backs the
+translational gains off by s(η) (:func:`gain_scale`), which tends to 1 (the nominal law) as Σ -> 0.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from ea_controller.config import ParametricConfig
 from ea_controller.control_kernels import NON_FINITE_COVARIANCE, OK, awareness_into, correlation_into
 
 TWIST_NAMES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
@@ -63,3 +70,23 @@ def awareness_term(sigma: np.ndarray, xdot_hat: np.ndarray) -> np.ndarray:
     out = np.empty_like(xdot)
     awareness_into(corr, xdot, out)
     return out
+
+
+def velocity_uncertainty(twist_covariance: np.ndarray) -> float:
+    """η = sqrt(tr Σ_vv / 3): the RMS std of the body-velocity estimate [m/s] (Σ_vv: the first 3x3 block of the
+    twist covariance, flat row-major 36 or 6x6)."""
+    flat = np.asarray(twist_covariance, dtype=float).reshape(36)
+    mean_variance = float(flat[0] + flat[7] + flat[14]) / 3.0
+    return math.sqrt(mean_variance) if mean_variance >= 0.0 else math.nan  # NaN stays NaN (max(0, NaN) is 0)
+
+
+def gain_scale(twist_covariance: np.ndarray, config: ParametricConfig) -> float:
+    """K(η): s(η) = max(minimum_scale, 1 / (1 + η / reference_std)) with η = :func:`velocity_uncertainty`.
+
+    Monotone non-increasing in η, in [minimum_scale, 1], and 1 at η = 0: the nominal gains when the estimate is
+    certain. A non-finite η (an invalid covariance) gives the floor, the cautious side.
+    """
+    eta = velocity_uncertainty(twist_covariance)
+    if not np.isfinite(eta):
+        return config.minimum_scale
+    return max(config.minimum_scale, 1.0 / (1.0 + eta / config.reference_std))

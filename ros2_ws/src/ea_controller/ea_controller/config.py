@@ -40,6 +40,23 @@ class XdotSource(StrEnum):
     SENSOR = "sensor"
 
 
+class ControlLaw(StrEnum):
+    """The control law: INDI (the paper's, eq:u_EA) or the geometric SE(3) tracking controller of Lee, Leok &
+    McClamroch 2010 (the GC row of t:paradigms), on the same reference, mixer and saturation."""
+
+    INDI = "indi"
+    GEOMETRIC = "geometric"
+
+
+class Awareness(StrEnum):
+    """What ``controller.mode = ea`` turns on (section "Estimation-Aware Control Synthesis"): additive = the
+    paper's Δ(η) = (I - Σ̄) ẋ̂ (eq:EA_act; for the geometric law added to the force and moment feed-forward);
+    parametric = the gains backed off by the uncertainty, K(η) (section "Parametric Awareness")."""
+
+    ADDITIVE = "additive"
+    PARAMETRIC = "parametric"
+
+
 MODE_PARAMETER = "controller.mode"
 
 
@@ -117,6 +134,62 @@ class FlatnessConfig:
 
 
 @dataclass(frozen=True)
+class ParametricConfig:
+    """Parametric awareness K(η) (controller.awareness = parametric): the translational gains scaled by
+    s(η) = max(minimum_scale, 1 / (1 + η / reference_std)), η = sqrt(tr Σ_vv / 3) the RMS std of the body-velocity
+    estimate (from the twist covariance). Monotone: s = 1 (no change) as Σ -> 0, s decreases as η grows."""
+
+    reference_std: float = spec(
+        0.1, "η at which the gains are halved [m/s] (η = RMS std of the body-velocity estimate)", minimum=0.0,
+        exclusive_minimum=True)
+    minimum_scale: float = spec(
+        0.25, "floor of the gain scale s(η) (the loop must stay stable at any uncertainty)", minimum=0.0,
+        maximum=1.0, exclusive_minimum=True)
+
+
+@dataclass(frozen=True)
+class GeometricConfig:
+    """Gains of the geometric SE(3) tracking controller (Lee, Leok & McClamroch 2010; controller.law = geometric):
+    f = A · R e_3 with A = m(-K_p e_x - K_v e_v + g e_3 + a_d), M = J(-K_R e_R - K_Ω e_Ω) + Ω × JΩ
+    - J(Ω^ Rᵀ R_d Ω_d - Rᵀ R_d Ω̇_d): Lee's k_x = m diag(K_p), k_v = m diag(K_v), k_R = J diag(K_R),
+    k_Ω = J diag(K_Ω) (J is diagonal, so the per-axis gains are Lee's gain matrices).
+
+    Defaults = the flatness law's (:class:`FlatnessConfig`), so that GC and INDI fly at the same bandwidth:
+    on the error dynamics Lee's law imposes (ë_x = -K_p e_x - K_v e_v once R = R_d; ė_Ω = -K_R e_R - K_Ω e_Ω
+    near e_R = 0) K_p = K_v = 3 gives ω_n = 1.73 rad/s, ζ = 0.87; roll/pitch K_R = 200, K_Ω = 25 give
+    ω_n = 14.1 rad/s, ζ = 0.88, 8x the position bandwidth (Lee et al.'s position-controlled flight mode is
+    exponentially stable for k_R, k_Ω large against k_x, k_v) and 14x below the 5 ms actuator lag; yaw K_R = 25,
+    K_Ω = 10 (ω_n = 5 rad/s, ζ = 1) stays within the little yaw authority of the rotor drag torques.
+    ``max_thrust_fraction`` caps |A| altitude first, as the flatness law does (not in Lee's law; inside the
+    cap the law is Lee's exactly)."""
+
+    position_gain: tuple[float, ...] = spec(
+        (3.0, 3.0, 3.0), "K_p on the world position error, per axis [1/s^2] (k_x = m K_p)", minimum=0.0, length=3)
+    velocity_gain: tuple[float, ...] = spec(
+        (3.0, 3.0, 3.0), "K_v on the world velocity error, per axis [1/s] (k_v = m K_v)", minimum=0.0, length=3)
+    attitude_gain: tuple[float, ...] = spec(
+        (200.0, 200.0, 25.0), "K_R on the SO(3) attitude error e_R, body axes [1/s^2] (k_R = J K_R)", minimum=0.0,
+        length=3)
+    rate_gain: tuple[float, ...] = spec(
+        (25.0, 25.0, 10.0), "K_Ω on the body-rate error e_Ω, body axes [1/s] (k_Ω = J K_Ω)", minimum=0.0,
+        length=3)
+    max_thrust_fraction: float = spec(
+        0.9,
+        "cap on |A| (the demanded thrust vector) as a fraction of the rotors' total 4 k_T Omega_max^2, altitude "
+        "first, as controller.flatness.max_thrust_fraction (not in Lee's law; the rest is torque headroom)",
+        minimum=0.0, maximum=1.0, exclusive_minimum=True,
+    )
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """The gains as the kernels read them: K_p, K_v, K_R, K_Ω (3 each), max_thrust_fraction."""
+        out = np.array([*self.position_gain, *self.velocity_gain, *self.attitude_gain, *self.rate_gain,
+                        self.max_thrust_fraction], dtype=float)
+        out.setflags(write=False)
+        return out
+
+
+@dataclass(frozen=True)
 class ControllerModelConfig:
     """The controller's model of the vehicle, as scale factors on the true parameters (model mismatch).
 
@@ -163,6 +236,14 @@ class ControllerConfig(ControlLoop):
         30.0, "xdot_source = sensor: cut-off of the 2nd-order Butterworth low-pass on the IMU signals and the "
               "actuator state [Hz] (group delay at low frequency √2 / (2π f_c): 7.5 ms at 30 Hz)",
         minimum=0.0, exclusive_minimum=True)
+    law: ControlLaw = spec(
+        ControlLaw.INDI, "control law: indi (the paper's INDI, eq:u_EA) or geometric (SE(3) tracking, Lee, Leok & "
+                         "McClamroch 2010), same reference, mixer and saturation")
+    awareness: Awareness = spec(
+        Awareness.ADDITIVE, "what mode = ea turns on: additive (the paper's Δ(η) = (I - Σ̄) ẋ̂, eq:EA_act) or "
+                            "parametric (translational gains backed off by the uncertainty, controller.parametric.*)")
+    parametric: ParametricConfig = section(ParametricConfig, "parametric.")
+    geometric: GeometricConfig = section(GeometricConfig, "geometric.")
     lqr: LqrConfig = section(LqrConfig, "lqr.")
     flatness: FlatnessConfig = section(FlatnessConfig, "flatness.")
     model: ControllerModelConfig = section(ControllerModelConfig, "model.")

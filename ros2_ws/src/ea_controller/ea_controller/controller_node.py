@@ -44,7 +44,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ea_controller.config import MODE_PARAMETER, SECTIONS, ControllerConfig, Mode, XdotSource
 from ea_controller.diagnostics import encode_controller_diagnostics
-from ea_controller.indi import Controller
+from ea_controller.laws import make_controller
 
 MODES = tuple(mode.value for mode in Mode)
 
@@ -62,8 +62,8 @@ class ControllerNode(FlightNode):
         self.period = self.config.period_steps
         self.schedule = (sensor_schedule(from_params(SensorsConfig, flat, "sensors.", src), plant.faults, self.dt,
                                          steps + 1) if self.config.xdot_source == XdotSource.SENSOR else None)
-        self.controller = Controller(self.dt, from_params(VehicleParams, flat, "vehicle.", src), self.config,
-                                     from_params(InitialConditions, flat, "initial.", src))
+        self.controller = make_controller(self.dt, from_params(VehicleParams, flat, "vehicle.", src), self.config,
+                                          from_params(InitialConditions, flat, "initial.", src))
         self.observed = 0  # next physics step whose imu sample the filter takes (sensor-based ẋ̂)
         self.switches: list[tuple[int, Mode]] = []  # (first step in the new mode, mode)
         self.add_on_set_parameters_callback(self._on_set_parameters)

@@ -21,7 +21,8 @@ D_RHO_VW_MEAN, D_RHO_VW_MAX = 6, 7  # ... over the 9 velocity-rate entries
 D_RHO_WW_MEAN, D_RHO_WW_MAX = 8, 9  # ... over the rate-rate off-diagonal pairs
 D_EA_CHANGE = 10  # 10..13: ĝ^† Δ applied, per channel (thrust [N], τx, τy, τz [N m]); 0 in baseline
 D_THRUST_CAPPED = 14  # 1.0 when the flatness law capped |f_des| (max_thrust_fraction)
-DIAGNOSTICS_SIZE = 15
+D_GAIN_SCALE = 15  # parametric awareness: the gain scale s(η) applied (1.0 otherwise)
+DIAGNOSTICS_SIZE = 16
 
 
 #: KeyValue names of controller/diagnostics, in order, with the diagnostics-vector index they carry.
@@ -30,7 +31,7 @@ DIAGNOSTIC_KEYS: tuple[tuple[str, int], ...] = (
     ("rho_vv_mean", D_RHO_VV_MEAN), ("rho_vv_max", D_RHO_VV_MAX), ("rho_vw_mean", D_RHO_VW_MEAN),
     ("rho_vw_max", D_RHO_VW_MAX), ("rho_ww_mean", D_RHO_WW_MEAN), ("rho_ww_max", D_RHO_WW_MAX),
     ("ea_change_thrust", D_EA_CHANGE), ("ea_change_tau_x", D_EA_CHANGE + 1), ("ea_change_tau_y", D_EA_CHANGE + 2),
-    ("ea_change_tau_z", D_EA_CHANGE + 3),
+    ("ea_change_tau_z", D_EA_CHANGE + 3), ("gain_scale", D_GAIN_SCALE),
 )
 FLAG_KEYS: tuple[tuple[str, int], ...] = (("saturated", D_SATURATED), ("thrust_capped", D_THRUST_CAPPED))
 

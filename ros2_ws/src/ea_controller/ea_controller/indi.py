@@ -57,8 +57,8 @@ from ea_model.state import (
 )
 from ea_model.timing import StateSource
 
-from ea_controller.awareness import awareness_term, covariance_error
-from ea_controller.config import ControllerConfig, Mode, VirtualInputLaw, XdotSource
+from ea_controller.awareness import awareness_term, covariance_error, gain_scale
+from ea_controller.config import Awareness, ControllerConfig, Mode, VirtualInputLaw, XdotSource
 from ea_controller.control_kernels import (
     LAW_FLATNESS,
     LAW_LQR,
@@ -68,7 +68,14 @@ from ea_controller.control_kernels import (
     indi_command_kernel,
     sensor_acceleration_into,
 )
-from ea_controller.diagnostics import D_DELTA_NORM, D_DET_CORRELATION, D_EA, D_SATURATED, DIAGNOSTICS_SIZE
+from ea_controller.diagnostics import (
+    D_DELTA_NORM,
+    D_DET_CORRELATION,
+    D_EA,
+    D_GAIN_SCALE,
+    D_SATURATED,
+    DIAGNOSTICS_SIZE,
+)
 from ea_controller.virtual_input import lqr_gain
 
 
@@ -120,8 +127,7 @@ def indi_command(x_hat: np.ndarray, u_act: np.ndarray, nu: np.ndarray, sigma_twi
 
 
 NO_LQR_GAIN = np.zeros((6, 12))
-"""The LQR gain slot of the flatness law (the kernel reads the gain only for LAW_LQR; read-only, so the kernel's
-signature and its cache entry stay those of a real gain)."""
+"""The LQR gain slot of the flatness law (the kernel reads the gain only for LAW_LQR; a controller copies it)."""
 NO_LQR_GAIN.setflags(write=False)
 
 
@@ -156,8 +162,13 @@ class Controller:
         self.diagnostics = np.zeros(DIAGNOSTICS_SIZE)
         self.xdot = np.zeros(6)  # ẋ̂ of the last step when it did not come from the model
         self._law = LAW_LQR if config.virtual_input == VirtualInputLaw.LQR else LAW_FLATNESS
-        self._gains = config.flatness.packed
-        self._lqr_gain = lqr_gain(config.lqr) if self._law == LAW_LQR else NO_LQR_GAIN
+        # Writable copies: the kernel then has one signature (and one cache entry) for the nominal gains and for
+        # the parametric K(η) written at every EA step (numba types a read-only array differently).
+        self._gains = np.array(config.flatness.packed)
+        self._lqr_gain = np.array(lqr_gain(config.lqr) if self._law == LAW_LQR else NO_LQR_GAIN)
+        self._parametric = config.awareness == Awareness.PARAMETRIC
+        self._scaled_gains = self._gains.copy()  # parametric awareness: K(η)
+        self._scaled_lqr_gain = self._lqr_gain.copy()
         self._pinv = constant_input_pinv(self.params)
         self._odometry = np.zeros(ODOM_SIZE)
         self._source = XdotSource(config.xdot_source)
@@ -245,13 +256,24 @@ class Controller:
                 self._u_base[:] = self.u_act
             u_base = self._u_base
         p = self.params
+        ea = self.mode == Mode.EA
+        gains, lqr = self._gains, self._lqr_gain
+        scale = 1.0
+        if ea and self._parametric:  # K(η): the translational gains backed off (ea_controller.awareness.gain_scale)
+            scale = gain_scale(odometry[ODOM_TWIST_COVARIANCE], self.config.parametric)
+            gains, lqr = self._scaled_gains, self._scaled_lqr_gain
+            gains[0:6] = self._gains[0:6] * scale  # K_p, K_v
+            lqr[:, 0:6] = self._lqr_gain[:, 0:6] * scale  # the LQR's position and velocity columns
         code, row, column = controller_step_kernel(
-            state, odometry, setpoint, self.mode == Mode.EA, self._law, self._gains, self._lqr_gain, p.packed,
+            state, odometry, setpoint, ea and not self._parametric, self._law, gains, lqr, p.packed,
             p.allocation, p.allocation_inverse, self._pinv, self.physics_dt, given, self.xdot, u_base,
             0 if self._source == XdotSource.SENSOR else self.config.period_steps, self.u_act, self.u_cmd, self.nu,
             self.diagnostics)
         if code != OK:
             raise covariance_error(code, row, column, odometry[ODOM_TWIST_COVARIANCE].reshape(6, 6))
+        self.diagnostics[D_GAIN_SCALE] = scale
+        if ea:
+            self.diagnostics[D_EA] = 1.0
         return self.u_cmd
 
     def step_from_state(self, x_hat: np.ndarray, sigma_twist: np.ndarray | None, reference: ReferenceState

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
-from ea_model.config import ConfigError, Sections, spec
+from ea_model.config import ConfigError, Sections, section, spec
 
 
 class CovariancePropagation(StrEnum):
@@ -24,6 +24,57 @@ class AttitudeResidual(StrEnum):
 
     ROTATION_VECTOR = "rotation_vector"
     PAPER_CODE_UNWRAPPED_YAW = "paper_code_unwrapped_yaw"
+
+
+class EstimatorKind(StrEnum):
+    """Which filter estimates the state (the paper's filtering-agnostic claim: any filter with a covariance).
+
+    ekf = the error-state EKF (ea_estimator.ekf); ukf = the scaled unscented filter on the same error coordinates
+    and models (ea_estimator.ukf); iekf = the right-invariant EKF on SE_2(3) driven by the IMU (ea_estimator.iekf).
+    All publish the same /odom (pose and the 6x6 twist covariance of (v^B, omega^B), same frames)."""
+
+    EKF = "ekf"
+    UKF = "ukf"
+    IEKF = "iekf"
+
+
+@dataclass(frozen=True)
+class UkfConfig:
+    """The scaled unscented transform (Wan & van der Merwe 2000): sigma-point spread alpha, prior-knowledge
+    beta (2 is optimal for Gaussians), secondary scaling kappa; lambda = alpha^2 (n + kappa) - n."""
+
+    alpha: float = spec(0.5, "sigma-point spread alpha in (0, 1]", minimum=0.0, maximum=1.0, exclusive_minimum=True)
+    beta: float = spec(2.0, "prior-distribution weight beta (2: Gaussian)", minimum=0.0)
+    kappa: float = spec(0.0, "secondary scaling kappa; n + kappa > 0 with n = 12 error coordinates, so that the "
+                             "sigma-point scale n + lambda = alpha^2 (n + kappa) is positive", minimum=-12.0,
+                        exclusive_minimum=True)
+
+    def __post_init__(self) -> None:
+        """Re-check the ranges on direct construction (``spec`` checks only parameters read by ``from_params``)."""
+        error_dim = 12  # ea_model.state.ERROR_DIM: the UKF's sigma points live in the 12 error coordinates
+        checks = (("alpha", 0.0 < self.alpha <= 1.0, "in (0, 1]"), ("beta", self.beta >= 0.0, ">= 0"),
+                  ("kappa", self.kappa > -error_dim, f"> -{error_dim} (n + kappa > 0, n = {error_dim})"))
+        for name, valid, allowed in checks:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and valid):
+                raise ConfigError(f"estimator.ukf.{name} = {value!r}: expected a finite value {allowed}")
+
+
+@dataclass(frozen=True)
+class DisturbanceStateConfig:
+    """The random walks of the augmented disturbance states (estimator.disturbance_states): a body-frame force
+    [N] and torque [N m] on the vehicle, each component's std per step.
+
+    Defaults: P0 spans the INDI study's cells (0.5 N, 0.01 N m at 1σ); the walks (0.032 N, 3.2e-4 N m per √s)
+    follow a changing wind within ~0.06 s on paper_text's accelerometer, leaving d̂ a steady 1σ of ~8 mN and
+    ~0.2 mN m. Flown paper_text lemniscates score within 4 % of these with walks 10-30x smaller."""
+
+    force_std: float = spec(1.0e-3, "per-step random-walk std of each body-force component [N]", minimum=0.0)
+    torque_std: float = spec(1.0e-5, "per-step random-walk std of each body-torque component [N m]", minimum=0.0)
+    initial_force_std: float = spec(0.5, "initial std of each body-force component [N]", minimum=0.0,
+                                    exclusive_minimum=True)
+    initial_torque_std: float = spec(0.01, "initial std of each body-torque component [N m]", minimum=0.0,
+                                     exclusive_minimum=True)
 
 
 GROUPS = 4
@@ -76,6 +127,16 @@ class EstimatorConfig:
         1, "estimation period in physics steps: /odom is published every period_steps steps (every sample is "
            "still fused at its own step); must divide controller.period_steps", minimum=1,
     )
+    kind: EstimatorKind = spec(
+        EstimatorKind.EKF,
+        "the filter: ekf (error-state EKF), ukf (scaled unscented filter on the same error coordinates and "
+        "models), iekf (right-invariant EKF on SE_2(3), the IMU as its input); all publish the same /odom",
+    )
+    ukf: UkfConfig = section(UkfConfig, "ukf.")
+    disturbance_states: bool = spec(
+        False, "augment the state with a body force and torque random walk (estimator.disturbance.*), estimated "
+               "from the model's residual; ekf only")
+    disturbance: DisturbanceStateConfig = section(DisturbanceStateConfig, "disturbance.")
 
     def __post_init__(self) -> None:
         """Re-check what ``spec`` cannot express (open upper bound of p) and direct construction."""
@@ -87,6 +148,14 @@ class EstimatorConfig:
                 if not math.isfinite(v) or v < 0.0 or (strict and v == 0.0):
                     bound = "> 0" if strict else ">= 0"
                     raise ConfigError(f"estimator.{name}[{i}] = {v!r}: expected a finite value {bound}")
+        if self.disturbance_states and self.kind != EstimatorKind.EKF:
+            raise ConfigError(f"estimator.disturbance_states = true needs estimator.kind = ekf; got {self.kind!s}")
+        if self.kind != EstimatorKind.EKF and (self.first_update_step or self.covariance_propagation
+                                               != CovariancePropagation.DISCRETE
+                                               or self.attitude_residual != AttitudeResidual.ROTATION_VECTOR):
+            raise ConfigError(f"estimator.kind = {self.kind!s}: the public code's options (first_update_step, "
+                              "covariance_propagation, attitude_residual) exist for the ekf only; leave them at "
+                              "their defaults")
         if not 0.0 < self.gate_probability < 1.0:
             raise ConfigError(
                 f"estimator.gate_probability = {self.gate_probability!r}: expected a value in (0, 1)"

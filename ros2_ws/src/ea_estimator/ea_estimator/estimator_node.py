@@ -1,4 +1,4 @@
-"""ea_estimator: the EKF node (wraps ea_estimator.ekf.Estimator), sequenced by stamps, not arrival order.
+"""ea_estimator: the estimator node (the filter estimator.kind asks for, ea_estimator.kinds), sequenced by stamps.
 
 Step k: once every sample the shared sensor schedule says is stamped t_k (ea_model.sensor_schedule: rates,
 outages, faults) has arrived — and, after a control instant j = k - 1, cmd(t_j) — the filter is predicted
@@ -39,7 +39,7 @@ from sensor_msgs.msg import Imu
 from ea_estimator.catch_up import StepBatch
 from ea_estimator.config import SECTIONS as ESTIMATOR_SECTIONS
 from ea_estimator.config import EstimatorConfig
-from ea_estimator.ekf import Estimator
+from ea_estimator.kinds import make_estimator
 
 #: The sensor inputs: topic, message type, validation kind.
 SENSORS: tuple[tuple[Topic, type, str], ...] = ((IMU, Imu, "imu"), (POSITION, PoseWithCovarianceStamped, "position"),
@@ -59,8 +59,8 @@ class EstimatorNode(FlightNode):
         steps = round(plant.duration_s / self.dt)
         self.schedule = sensor_schedule(from_params(SensorsConfig, flat, "sensors.", src), plant.faults, self.dt,
                                         steps + 1)
-        self.estimator = Estimator(self.dt, from_params(VehicleParams, flat, "vehicle.", src), self.config,
-                                   from_params(InitialConditions, flat, "initial.", src))
+        self.estimator = make_estimator(self.dt, from_params(VehicleParams, flat, "vehicle.", src), self.config,
+                                        from_params(InitialConditions, flat, "initial.", src))
         self.control_period = from_params(ControlLoop, flat, "controller.", src).period_steps
         self.estimation_period = self.config.period_steps
         self.u_cmd = np.array(self.estimator.u_act, dtype=float)  # the command held over the step being fused

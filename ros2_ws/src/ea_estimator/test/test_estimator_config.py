@@ -40,7 +40,10 @@ def test_preset_keys_are_estimator_parameters_and_the_rest_defaults(path: Path) 
     assert keys <= set(specs)
     config = from_params(EstimatorConfig, flat, "estimator.", str(path))
     for name in set(specs) - keys:  # what a preset leaves out (e.g. estimator.period_steps) is the default
-        assert getattr(config, name.removeprefix("estimator.")) == specs[name][0], name
+        value: object = config
+        for part in name.removeprefix("estimator.").split("."):  # nested sections: estimator.ukf.alpha
+            value = getattr(value, part)
+        assert value == specs[name][0], name
 
 
 RANGE = r"is out of range; allowed "

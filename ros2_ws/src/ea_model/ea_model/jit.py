@@ -50,7 +50,11 @@ KERNEL_MODULES = (
     "ea_sim.sensors",
     "ea_estimator.ekf_kernels",
     "ea_estimator.ekf_batch",
+    "ea_estimator.ukf_kernels",
+    "ea_estimator.iekf_kernels",
+    "ea_estimator.disturbance_kernels",
     "ea_controller.control_kernels",
+    "ea_controller.geometric_kernels",
     "ea_ros.validation",
 )
 
