@@ -5,6 +5,10 @@
   INDI/EA), its cost split per component (µs per step), and, with --rotorpy-python PATH (a python
   with rotorpy 3.0.0 installed; never a dependency of this project), RotorPy's Multirotor + SE3Control
   at dt = 1 ms measured right after: the ratio core / RotorPy.
+* recording: core steps/s without a recording, with the compact record.zip and with the bag (the default),
+  flown alternately; the bag's slowdown (goal ≤ 2×), the bytes of each and what record.zip saves per flight.
+* codec: µs per message of ea_bag's hand-written CDR codec (FixedLayout.encode / encode_many / decode,
+  encode_diagnostics) against rclpy.serialization.serialize_message / deserialize_message of the same messages.
 * graph: the lockstep node graph's wall time per step against its floor — the same processes, topics,
   message types and QoS with the computation removed (bench floor mode: every node publishes fixed
   payloads with the step's stamp instead of simulating, estimating and controlling) — flown in the same
@@ -22,6 +26,10 @@
   7 s): late and skipped control steps, command latency p99 and largest, tracking RMSE against the lockstep
   flight of the same seed, the machine's load before each.
 * bag writing/reading and the Foxglove bridge's cost to a publisher (``bench_extra.py``).
+* derivation: µs per source message of a bag's derived topics at the end of a flight (``BagDerivation.write``:
+  /tf, /tf_static, controller/ea_diagnostics, flight/errors), the bulk path against the per-message one it
+  replaced, alternately in this run, on a core flight's source messages collected one by one as the graph's
+  recorder collects them (wall and CPU time, the load before each; and whether both wrote the same file).
 * the machine's load average before and after.
 
 ``--only NAMES`` runs a subset, e.g. the start-up figures alone (1-2 minutes; domains DOMAIN+20 and +25):
@@ -41,12 +49,18 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _env import ensure_environment
 
 ensure_environment()
+
+if TYPE_CHECKING:
+    import numpy as np
+    from ea_bag.codec import FixedLayout
 
 ROTORPY_SNIPPET = r"""
 import sys, time, numpy as np
@@ -78,12 +92,12 @@ def load() -> list[float]:
     return [round(v, 2) for v in os.getloadavg()]
 
 
-def core_figures(preset: str, mode: str, steps: int) -> dict:
+def core_figures(preset: str, mode: str, steps: int, overrides: dict | None = None) -> dict:
     """Steps/s of the ROS-free loop and µs per step per component (the loop of ea_bringup.closed_loop, timed)."""
     from ea_bringup.closed_loop import build_components, run_closed_loop
     from ea_flight.flight_config import flight_config, with_duration
 
-    config = with_duration(flight_config(preset, {"controller.mode": mode}), steps * 0.001)
+    config = with_duration(flight_config(preset, {"controller.mode": mode, **(overrides or {})}), steps * 0.001)
     run_closed_loop(config, 0.05)  # compiled kernels loaded
     runs = []
     for _ in range(3):
@@ -119,6 +133,224 @@ def core_figures(preset: str, mode: str, steps: int) -> dict:
         costs["controller_us"].append((t4 - t3) * 1e6)
     return {"steps_per_s": round(statistics.median(runs), 1), "runs_steps_per_s": [round(r, 1) for r in runs],
             **{name: round(statistics.median(values), 2) for name, values in costs.items()}}
+
+
+#: The estimator kinds and control laws of the paradigms study (issue 19), as parameter overrides.
+PARADIGMS: dict[str, dict[str, str | bool]] = {
+    "ekf": {}, "ukf": {"estimator.kind": "ukf"}, "iekf": {"estimator.kind": "iekf"},
+    "ekf_disturbance": {"estimator.disturbance_states": True}, "geometric": {"controller.law": "geometric"},
+    "parametric": {"controller.awareness": "parametric"},
+}
+
+
+def paradigm_figures(preset: str, mode: str, steps: int, rotorpy: float | None, graph_repeats: int,
+                     graph_duration_s: float, domain_id: int) -> dict:
+    """Per filter and law: core steps/s and µs per step of estimator and controller (same run), each kind's ratio
+    to RotorPy when measured; and the lockstep graph's wall per simulated second with ukf against ekf, flown
+    alternately."""
+    out: dict = {}
+    for name, overrides in PARADIGMS.items():
+        figures = core_figures(preset, mode, steps, overrides)
+        out[name] = {"steps_per_s": figures["steps_per_s"], "estimator_us": figures["ekf_us"],
+                     "controller_us": figures["controller_us"]}
+        if rotorpy:
+            out[name]["over_rotorpy"] = round(figures["steps_per_s"] / rotorpy, 1)
+    if graph_repeats > 0:
+        from ea_bringup.flight import fly
+        from ea_flight.flight_config import flight_config
+
+        walls: dict[str, list[float]] = {"ekf": [], "ukf": []}
+        for repeat in range(graph_repeats):
+            for kind in ("ekf", "ukf"):
+                config = flight_config(preset, {"controller.mode": mode, **PARADIGMS[kind]})
+                run_dir = Path(tempfile.mkdtemp(prefix=f"ea_bench_{kind}_"))
+                try:
+                    start = time.perf_counter()
+                    fly(config, graph_duration_s, "graph", run_dir / "run", domain_id=domain_id + repeat)
+                    walls[kind].append((time.perf_counter() - start) / graph_duration_s)
+                finally:
+                    shutil.rmtree(run_dir, ignore_errors=True)
+        ekf, ukf = statistics.median(walls["ekf"]), statistics.median(walls["ukf"])
+        out["graph_wall_per_simulated_s"] = {"ekf": [round(v, 2) for v in walls["ekf"]],
+                                             "ukf": [round(v, 2) for v in walls["ukf"]],
+                                             "ukf_over_ekf": round(ukf / ekf, 3), "simulated_s_each": graph_duration_s}
+    return out
+
+
+def recording_figures(preset: str, mode: str, steps: int, repeats: int = 3) -> dict:
+    """What recording costs a core flight of ``steps`` steps, flown alternately in this run: without a recording
+    (``fly()`` without an output directory), with the compact record (``record_format=zip``, what sweeps keep)
+    and with the bag (the default: ``ea_bringup.flight.record_to_bag``). Steps per second (medians of
+    ``repeats``), the bag's slowdown, the bytes of each recording and what the record saves against the bag
+    (bytes and seconds per flight), and the seconds to score each (in this process)."""
+    from ea_analysis.scoring import score_recording
+    from ea_bringup.flight import fly
+    from ea_flight.flight_config import flight_config
+
+    config = flight_config(preset, {"controller.mode": mode})
+    duration = steps * config.settings.dt
+    root = Path(tempfile.mkdtemp(prefix="ea_bench_recording_"))
+    walls: dict[str, list[float]] = {"none": [], "zip": [], "bag": []}
+    sizes: dict[str, int] = {}
+    scoring: dict[str, list[float]] = {"zip": [], "bag": []}
+    try:
+        fly(config, 0.05, "core", root / "warm")  # kernels and rosbags' type store loaded
+        for repeat in range(repeats):
+            for kind in ("none", "zip", "bag"):
+                out = None if kind == "none" else root / f"{kind}{repeat}"
+                start = time.perf_counter()
+                result = fly(config, duration, "core", out, record_format="zip" if kind == "zip" else "bag")
+                walls[kind].append(time.perf_counter() - start)
+                if result.recording is not None:
+                    files = [result.recording] if result.recording.is_file() else list(result.recording.iterdir())
+                    sizes[kind] = sum(f.stat().st_size for f in files)
+                    start = time.perf_counter()
+                    score_recording(result.recording)
+                    scoring[kind].append(time.perf_counter() - start)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    median = {kind: statistics.median(values) for kind, values in walls.items()}
+    return {"simulated_s_each": duration, "flights_each": repeats,
+            "steps_per_s_without_recording": round(steps / median["none"], 1),
+            "steps_per_s_with_record_zip": round(steps / median["zip"], 1),
+            "steps_per_s_with_bag": round(steps / median["bag"], 1),
+            "bag_slowdown": round(median["bag"] / median["none"], 3),
+            "record_zip_slowdown": round(median["zip"] / median["none"], 3),
+            "bag_bytes": sizes["bag"], "record_zip_bytes": sizes["zip"],
+            "record_zip_saves_bytes": sizes["bag"] - sizes["zip"],
+            "record_zip_saves_s": round(median["bag"] - median["zip"], 3),
+            "score_bag_s": round(statistics.median(scoring["bag"]), 3),
+            "score_record_zip_s": round(statistics.median(scoring["zip"]), 3),
+            "wall_s_each": {kind: [round(v, 3) for v in values] for kind, values in walls.items()}}
+
+
+def codec_figures(n: int = 20000) -> dict:
+    """µs per message of ea_bag's hand-written CDR codec against rclpy's serializer, in this run, for each topic
+    layout of the graph and for the controller's diagnostics: ``FixedLayout.encode`` (one message, what a node
+    publishes), ``encode_many`` (a core flight's bag, per message), ``decode``, and
+    ``rclpy.serialization.serialize_message`` / ``deserialize_message`` of the same message (built once,
+    outside the timing)."""
+    import numpy as np
+    from diagnostic_msgs.msg import DiagnosticArray
+    from ea_bag.codec import encode_diagnostics
+    from ea_controller.diagnostics import DIAGNOSTICS_SIZE, encode_controller_diagnostics
+    from ea_ros.protocol import layouts
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    rng = np.random.default_rng(0)
+    stamps = np.arange(n, dtype=np.int64) * 1_000_000
+    out: dict = {"messages": n}
+    for topic, layout in layouts().items():
+        out[topic] = _layout_codec_figures(layout, rng.normal(size=(n, layout.size)), stamps)
+    diagnostics = rng.normal(size=(n, DIAGNOSTICS_SIZE))
+    payload = encode_controller_diagnostics(0, diagnostics[0])
+    message = deserialize_message(payload, DiagnosticArray)
+    pairs = [(kv.key, kv.value) for kv in message.status[0].values]
+    ours = per_message_us(lambda i: encode_diagnostics(int(stamps[i]), "controller", "ea", "ea_controller", 0, pairs),
+                          n)
+    rclpy = per_message_us(lambda _i: serialize_message(message), n)
+    out["controller/diagnostics"] = {"type": "diagnostic_msgs/msg/DiagnosticArray", "bytes": len(payload),
+                                     "encode_us": ours, "rclpy_serialize_us": rclpy,
+                                     "rclpy_over_encode": round(rclpy / ours, 2) if ours else None,
+                                     "encode_controller_diagnostics_us": per_message_us(
+                                         lambda i: encode_controller_diagnostics(int(stamps[i]), diagnostics[i]), n)}
+    return out
+
+
+def per_message_us(function: Callable[[int], object], count: int) -> float:
+    """Mean µs of ``function(i)`` over i = 0 .. count - 1."""
+    start = time.perf_counter()
+    for i in range(count):
+        function(i)
+    return round((time.perf_counter() - start) / count * 1e6, 3)
+
+
+def _layout_codec_figures(layout: FixedLayout, values: np.ndarray, stamps: np.ndarray) -> dict:
+    """One layout's codec figures (see :func:`codec_figures`)."""
+    import importlib
+
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    n = len(stamps)
+    package, _, name = layout.type_name.split("/")
+    cls = getattr(importlib.import_module(f"{package}.msg"), name)
+    payloads = [layout.encode(int(stamps[i]), values[i]) for i in range(n)]
+    message = deserialize_message(payloads[0], cls)
+    start = time.perf_counter()
+    layout.encode_many(stamps, values)
+    bulk = (time.perf_counter() - start) / n * 1e6
+    ours = per_message_us(lambda i: layout.encode(int(stamps[i]), values[i]), n)
+    rclpy = per_message_us(lambda _i: serialize_message(message), n)
+    return {"type": layout.type_name, "bytes": layout.nbytes, "encode_us": ours, "encode_many_us": round(bulk, 3),
+            "rclpy_serialize_us": rclpy, "rclpy_over_encode": round(rclpy / ours, 2) if ours else None,
+            "decode_us": per_message_us(lambda i: layout.decode(payloads[i]), n),
+            "rclpy_deserialize_us": per_message_us(lambda i: deserialize_message(payloads[i], cls), n)}
+
+
+def derivation_figures(preset: str, mode: str, steps: int, repeats: int = 3) -> dict:
+    """The end-of-flight derivation of a bag's derived topics (ea_bringup.derived_topics.BagDerivation.write), in µs
+    per source message (/odom, /sim/ground_truth, /reference, /controller/diagnostics): the bulk path (numpy per
+    source, ``BagWriter.write_batch``) and the per-message one (``DerivedTopics.derive`` and ``BagWriter.write`` per
+    message: ``_write_sequential``), ``repeats`` times each, alternately, on the source messages of a core flight of
+    ``steps`` steps read back from its bag in file order and collected one by one (``collect``, whose cost per
+    message is given too).  Wall (perf_counter) and CPU (process_time) seconds; the machine's load before each."""
+    from ea_bag.write import BagWriter
+    from ea_bringup import derived_topics
+    from ea_bringup.flight import fly
+    from ea_flight.flight_config import flight_config
+    from mcap.reader import make_reader
+
+    config = flight_config(preset, {"controller.mode": mode})
+    root = Path(tempfile.mkdtemp(prefix="ea_bench_derivation_"))
+    try:
+        result = fly(config, steps * config.settings.dt, "core", root / "flight")
+        assert result.recording is not None
+        derived = {"/" + name for name in derived_topics.RECORDED}
+        with open(next(result.recording.glob("*.mcap")), "rb") as stream:
+            messages = [(channel.topic, message.log_time, message.publish_time, bytes(message.data))
+                        for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=False)
+                        if channel.topic not in derived]
+        runs: dict[str, dict[str, list[float]]] = {kind: {"wall": [], "cpu": []} for kind in ("bulk", "per_message")}
+        loads: list[list[float]] = []
+        collect_us: list[float] = []
+        sources = derived_count = 0
+        for repeat in range(repeats):
+            for kind in ("per_message", "bulk"):
+                derivation = derived_topics.BagDerivation()
+                start = time.perf_counter()
+                for message in messages:
+                    derivation.collect(*message)
+                collect_us.append((time.perf_counter() - start) / len(messages) * 1e6)
+                sources = len(derivation.collected())
+                writer = BagWriter(root / kind / str(repeat) / "bag")
+                derivation.declare(writer)
+                loads.append(load())
+                wall, cpu = time.perf_counter(), time.process_time()
+                if kind == "bulk":
+                    derived_count = derivation.write(writer)
+                else:
+                    derived_topics._write_sequential(derivation.derived, derivation.collected(), writer)
+                runs[kind]["cpu"].append((time.process_time() - cpu) / sources * 1e6)
+                runs[kind]["wall"].append((time.perf_counter() - wall) / sources * 1e6)
+                writer.close()
+        same = all((root / "bulk" / str(r) / "bag" / "bag_0.mcap").read_bytes()
+                   == (root / "per_message" / str(r) / "bag" / "bag_0.mcap").read_bytes() for r in range(repeats))
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    median = {kind: {clock: statistics.median(values) for clock, values in figures.items()}
+              for kind, figures in runs.items()}
+    return {"simulated_s": steps * config.settings.dt, "source_messages": sources, "derived_messages": derived_count,
+            "bulk_us_per_source_message": round(median["bulk"]["wall"], 2),
+            "per_message_us_per_source_message": round(median["per_message"]["wall"], 2),
+            "speedup": round(median["per_message"]["wall"] / median["bulk"]["wall"], 1),
+            "bulk_cpu_us_per_source_message": round(median["bulk"]["cpu"], 2),
+            "per_message_cpu_us_per_source_message": round(median["per_message"]["cpu"], 2),
+            "speedup_cpu": round(median["per_message"]["cpu"] / median["bulk"]["cpu"], 1),
+            "bulk_s_per_flight": round(median["bulk"]["wall"] * sources / 1e6, 3),
+            "collect_us_per_message": round(statistics.median(collect_us), 3),
+            "same_file": same, "repeats": repeats, "load_before_each": loads,
+            "runs_us_per_source_message": {kind: {clock: [round(v, 2) for v in values] for clock, values in
+                                                  figures.items()} for kind, figures in runs.items()}}
 
 
 def rotorpy_figure(python: str, steps: int) -> float | None:
@@ -179,8 +411,9 @@ def scoring_figures(preset: str, domain_id: int) -> dict:
     out = Path(tempfile.mkdtemp(prefix="ea_bench_score_"))
     try:
         figures = {}
-        for backend in ("core", "graph"):
-            result = fly(config, 20.0, backend, out / backend, domain_id=domain_id)
+        for backend in ("core", "graph"):  # core: the compact record (the core bag's scoring: recording figures)
+            result = fly(config, 20.0, backend, out / backend, domain_id=domain_id,
+                         record_format="zip" if backend == "core" else "bag")
             assert result.recording is not None
             start = time.perf_counter()
             score_recording(result.recording)
@@ -603,6 +836,48 @@ def speed_table(result: dict, command: str) -> str:
                      f"{result['rotorpy_steps_per_s']:,.0f} steps/s; per step: plant + sensors "
                      f"{core['plant_and_sensors_us']} µs, EKF {core['ekf_us']} µs, "
                      f"reference {core['reference_us']} µs, controller {core['controller_us']} µs)"))
+    recording = result.get("recording")
+    if recording:
+        rows.append((f"core flight recording its bag / no recording ({recording['simulated_s_each']:g} s flights, "
+                     "alternate)", "≤ 2×",
+                     f"**{recording['bag_slowdown']}×** ({recording['steps_per_s_with_bag']:,.0f} vs "
+                     f"{recording['steps_per_s_without_recording']:,.0f} steps/s; record.zip "
+                     f"{recording['record_zip_slowdown']}×: it saves "
+                     f"{recording['record_zip_saves_bytes'] / 1e6:.1f} MB "
+                     f"({recording['bag_bytes'] / 1e6:.1f} vs {recording['record_zip_bytes'] / 1e6:.1f} MB) and "
+                     f"{recording['record_zip_saves_s']:.2f} s per flight; scoring {recording['score_bag_s']} s vs "
+                     f"{recording['score_record_zip_s']} s)"))
+    paradigms = result.get("paradigms")
+    if paradigms:
+        kinds = [k for k in PARADIGMS if k in paradigms]
+        cells = "; ".join(f"{k} {paradigms[k]['steps_per_s']:,.0f} steps/s"
+                          + (f" ({paradigms[k]['over_rotorpy']}× RotorPy)" if "over_rotorpy" in paradigms[k] else "")
+                          + f", estimator {paradigms[k]['estimator_us']} µs, controller "
+                            f"{paradigms[k]['controller_us']} µs" for k in kinds)
+        rows.append(("ROS-free closed loop per filter and law (estimator.kind, disturbance states, controller.law, "
+                     "awareness; µs per step)", "ukf ≥ 10× RotorPy", cells))
+        wall = paradigms.get("graph_wall_per_simulated_s")
+        if wall:
+            rows.append(("lockstep graph wall per simulated second, ukf / ekf (alternate flights, "
+                         f"{wall['simulated_s_each']:g} s each)", "≤ 1.3×",
+                         f"**{wall['ukf_over_ekf']}×** (ukf {', '.join(map(str, wall['ukf']))} s; ekf "
+                         f"{', '.join(map(str, wall['ekf']))} s)"))
+    derivation = result.get("derivation")
+    if derivation:
+        rows.append((f"a bag's derived topics at the end of a flight ({derivation['simulated_s']:g} s, "
+                     f"{derivation['source_messages']:,} source messages): bulk / per-message, µs per source "
+                     "message", "≥ 10×",
+                     f"**{derivation['speedup']}×** ({derivation['bulk_us_per_source_message']} vs "
+                     f"{derivation['per_message_us_per_source_message']} µs wall; CPU "
+                     f"{derivation['bulk_cpu_us_per_source_message']} vs "
+                     f"{derivation['per_message_cpu_us_per_source_message']} µs, {derivation['speedup_cpu']}×; "
+                     f"same file: {derivation['same_file']}; load before "
+                     + "; ".join(load_text(v) for v in derivation["load_before_each"]) + ")"))
+    codec = result.get("codec")
+    if codec:
+        cells = "; ".join(f"{topic} {figures['encode_us']} vs {figures['rclpy_serialize_us']} µs"
+                          for topic, figures in codec.items() if isinstance(figures, dict))
+        rows.append(("CDR encode per message: ea_bag codec vs `rclpy.serialization.serialize_message`", "—", cells))
     graph = result.get("graph")
     if graph:
         rows.append(("lockstep graph step time / floor (bench floor mode, alternate flights)", "≤ 1.5×",
@@ -675,7 +950,8 @@ def speed_table(result: dict, command: str) -> str:
 
 
 #: The figures --only selects from (each still subject to its own flag: --graph-repeats 0, --no-scoring, ...).
-FIGURES = ("core", "graph", "scoring", "main_command", "startup", "real_time", "extra")
+FIGURES = ("core", "recording", "codec", "graph", "scoring", "main_command", "startup", "real_time", "extra",
+           "paradigms", "derivation")
 
 
 def main(argv: list[str]) -> int:
@@ -686,6 +962,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--rotorpy-python", default=None, metavar="PATH",
                         help="a python with rotorpy==3.0.0 installed (a separate venv): RotorPy's figure")
     parser.add_argument("--graph-repeats", type=int, default=3, help="graph and floor flights each (0 = skip)")
+    parser.add_argument("--recording-repeats", type=int, default=3, metavar="N",
+                        help="core flights of --steps steps each without recording, with record.zip, with the bag")
     parser.add_argument("--graph-duration", type=float, default=5.0, help="simulated seconds per graph flight")
     parser.add_argument("--no-scoring", action="store_true", help="skip the scoring figures")
     parser.add_argument("--no-main-command", action="store_true", help="skip timing the README's main command")
@@ -718,6 +996,20 @@ def main(argv: list[str]) -> int:
             if rotorpy is not None:
                 result["rotorpy_steps_per_s"] = round(rotorpy, 1)
                 result["core_over_rotorpy"] = round(core["steps_per_s"] / rotorpy, 1)
+    if "paradigms" in only:
+        rotorpy_rate = result.get("rotorpy_steps_per_s")
+        if rotorpy_rate is None and args.rotorpy_python:
+            rotorpy_rate = rotorpy_figure(args.rotorpy_python, min(args.steps, 5000))
+            if rotorpy_rate is not None:
+                result["rotorpy_steps_per_s"] = round(rotorpy_rate, 1)
+        result["paradigms"] = paradigm_figures(args.preset, args.mode, args.steps, rotorpy_rate, args.graph_repeats,
+                                               args.graph_duration, args.domain_id + 50)
+    if "recording" in only:
+        result["recording"] = recording_figures(args.preset, args.mode, args.steps, args.recording_repeats)
+    if "codec" in only:
+        result["codec"] = codec_figures(min(args.steps, 20000))
+    if "derivation" in only:
+        result["derivation"] = derivation_figures(args.preset, args.mode, args.steps, args.recording_repeats)
     if args.graph_repeats > 0 and "graph" in only:
         result["graph"] = graph_figures(args.preset, args.mode, args.graph_duration, args.graph_repeats,
                                         args.domain_id)

@@ -3,7 +3,8 @@
 
 Starts ea_sim, ea_estimator, ea_reference, ea_controller and the recorder as separate processes
 (lockstep by default), records runs/<timestamp>_<mode>/bag (rosbag2 MCAP), then scores the bag.
-With --backend core the same flight runs as the ROS-free loop in this process (record.zip).
+With --backend core the same flight runs as the ROS-free loop in this process and records the same
+bag (runs/<timestamp>_<mode>/bag: the graph's topics, schemas and sim-clock log times; see ea_bringup.flight).
 The first call sets up the project's virtual environment.
 
 Examples:

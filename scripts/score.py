@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Score recorded runs from their recordings alone and print them side by side, paper style.
 
-Each argument is a run dir (containing bag/ or record.zip), a bag dir or a core run's record.zip.
+Each argument is a run dir (with bag/ or record.zip), a bag dir (graph or core run) or a sweep's record.zip.
 Error columns also get a relative improvement against the first run, 100 (first - other) / first [%]
 (positive = lower error); each run's warnings (early stop, late real-time steps, ...) follow the table.
 --json prints a JSON list, one ea_analysis.scoring.score_recording object per run (NaN as null).

@@ -5,9 +5,11 @@ cycle each; paired intervals for EA vs baseline and for each source vs model; re
 --page with figures.
 
 Flights run on the ROS-free loop in local worker processes (or on a Dask cluster with --scheduler).
-Re-running the same command resumes (complete runs are kept); --rescore scores every complete run again
-from its recording; --dry-run prints the flight count and an ETA and flies nothing; --pages-only flies nothing
-and rebuilds the page, its figures and the aggregate CSVs from the committed per-run CSV (results/indi/runs.csv).
+Re-running the same command resumes (complete runs are kept; where the recordings are absent, as on a
+fresh clone, the committed runs.csv rows of the flights they name); --rescore scores every complete run
+again from its recording (and flies the flights kept only as rows); --dry-run prints the flight count and
+an ETA and flies nothing; --pages-only flies nothing and rebuilds the page, its figures and the aggregate
+CSVs from the committed per-run CSV (results/indi/runs.csv).
 
 --study paradigms (issue 19): estimator.kind {ekf, ukf, iekf} x controller.law {indi, geometric} x
 controller.awareness {additive, parametric} x {baseline, EA} on paper_text at T = 20, 15, 10 s (one cycle) and
@@ -113,7 +115,7 @@ def paradigms(args: argparse.Namespace, command: str, say: Printer) -> int:
     cells = default_cells(args.kinds or KINDS, args.laws or LAWS, args.awareness or AWARENESS,
                           args.periods or PERIODS_S, not args.no_long)
     if args.pages_only:
-        return rebuild_page(PageOptions(out=out, page=page, cells=cells), command, say)
+        return rebuild_page(PageOptions(out=out, page=page, cells=cells), command, say, args.runs_csv)
     from ea_experiments.paradigm_study import StudyOptions, run_study  # flies: not for --pages-only
 
     return run_study(StudyOptions(out=out, page=page, seeds=args.seeds, cells=cells, workers=args.workers,

@@ -13,6 +13,7 @@
   <exec_depend>python3-lz4</exec_depend>  <!-- no rosdep key yet; pip: lz4 (pinned in requirements.txt); read only for lz4-compressed bags -->
   <exec_depend>python3-mcap-pip</exec_depend>  <!-- no rosdep key yet; pip: mcap (pinned in requirements.txt) -->
   <exec_depend>mcap-ros2-support</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>  <!-- no rosdep key yet; pip: rosbags (pinned in requirements.txt); a writer's schemas and type hashes (its Jazzy type store) -->
   <!-- rclpy only for message objects and type hashes (imported lazily); interface files (message
        definitions, type hashes, layouts of every recorded type) are read from AMENT_PREFIX_PATH -->
   <exec_depend>rclpy</exec_depend>
@@ -28,7 +29,6 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -10,6 +10,7 @@
   <exec_depend>ea_flight</exec_depend>
   <exec_depend>ea_bringup</exec_depend>
   <exec_depend>ea_analysis</exec_depend>
+  <exec_depend>ea_reference</exec_depend>
   <exec_depend>python3-dask</exec_depend>  <!-- no rosdep key yet; pip: dask (pinned in requirements.txt); the Dask sweep runner only -->
   <exec_depend>python3-distributed</exec_depend>  <!-- no rosdep key yet; pip: distributed (pinned in requirements.txt); the Dask sweep runner only -->
 

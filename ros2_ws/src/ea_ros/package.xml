@@ -24,6 +24,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>  <!-- no rosdep key yet; pip: rosbags (pinned in requirements.txt); test_ros_frames decodes with it -->
   <!-- workspace packages that only the tests import are not declared: colcon orders packages by
        test dependencies too, and those packages depend on this one (a cycle) -->
 

@@ -4,8 +4,9 @@ Cells: each ``controller.xdot_source`` (model, observer, sensor) × {matched mod
 scale alone at ±20 % (``controller.model.{mass,inertia,drag,thrust_constant}_scale``), a constant
 body-frame force and a constant body-frame torque (``sim.disturbance``)} on paper_text, one lemniscate
 cycle of T = 20 s; the disturbances flown with the controller on the estimate and on the ground truth
-(``controller.state_source``), since the estimator's process model knows no disturbance. Extra cells:
-the matched model and the mass mismatch at T = 10 s, and on paper_code (T = 20 s and 10 s). The sensor
+(``controller.state_source``), since the default estimator's process model knows no disturbance, and on the
+estimate of the EKF with disturbance states (``estimator.disturbance_states``, issue 19), which estimates it.
+Extra cells: the matched model and the mass mismatch at T = 10 s, and on paper_code (T = 20 s and 10 s). The sensor
 source needs the accelerometer and the gyro; a preset that measures no specific force (paper_code)
 flies model and observer only. Every cell flies baseline and EA with the same seeds.
 
@@ -66,10 +67,15 @@ def _axes_name(vector: Sequence[float], unit: str) -> str:
     return "_".join(f"b{axis}{value:g}{unit}" for axis, value in zip("xyz", vector, strict=True) if value != 0.0)
 
 
-def disturbance(force_n: Sequence[float] = (0.0, 0.0, 0.0), torque_nm: Sequence[float] = (0.0, 0.0, 0.0)
-                ) -> Perturbation:
-    """A constant body-frame force and/or torque on the plant for the whole flight (the controller's model and
-    the estimator do not know it)."""
+ESTIMATED_SUFFIX = "_dstates"
+"""The name suffix of a disturbance cell whose EKF estimates a body wrench (``estimator.disturbance_states``)."""
+
+
+def disturbance(force_n: Sequence[float] = (0.0, 0.0, 0.0), torque_nm: Sequence[float] = (0.0, 0.0, 0.0),
+                estimated: bool = False) -> Perturbation:
+    """A constant body-frame force and/or torque on the plant for the whole flight (the controller's model does
+    not know it; the estimator neither, unless ``estimated``: then the EKF carries a body force and torque
+    random walk, ``estimator.disturbance_states``, and estimates it)."""
     force, torque = tuple(float(v) for v in force_n), tuple(float(v) for v in torque_nm)
     parts: list[str] = []
     overrides: list[tuple[str, OverrideValue]] = []
@@ -84,7 +90,12 @@ def disturbance(force_n: Sequence[float] = (0.0, 0.0, 0.0), torque_nm: Sequence[
         text.append(f"sim.disturbance.torque_nm = {list(torque)} N m")
     if not parts:
         raise ValueError("disturbance: force_n and torque_nm are both zero; give a non-zero force or torque")
-    return Perturbation("_".join(parts), "disturbance", tuple(overrides), description=", ".join(text))
+    name = "_".join(parts)
+    if estimated:
+        name += ESTIMATED_SUFFIX
+        overrides.append(("estimator.disturbance_states", True))
+        text.append("estimator.disturbance_states = true (the EKF estimates a body force and torque random walk)")
+    return Perturbation(name, "disturbance", tuple(overrides), description=", ".join(text))
 
 
 CellColumns = dict[str, str | float]
@@ -137,9 +148,11 @@ def default_cells() -> tuple[Cell, ...]:
     main: list[Perturbation] = [MATCHED]
     main += [mismatch(p, s) for p in MISMATCH_PARAMETERS for s in MISMATCH_SCALES]
     forced = [disturbance(force_n=DISTURBANCE_FORCE_N), disturbance(torque_nm=DISTURBANCE_TORQUE_NM)]
+    estimated = [disturbance(force_n=DISTURBANCE_FORCE_N, estimated=True),
+                 disturbance(torque_nm=DISTURBANCE_TORQUE_NM, estimated=True)]
     estimate, truth = StateSource.ESTIMATE.value, StateSource.TRUTH.value
     cells = [Cell(MAIN_PRESET, MAIN_PERIOD_S, source, p, estimate)
-             for source in sources_for(MAIN_PRESET) for p in [*main, *forced]]
+             for source in sources_for(MAIN_PRESET) for p in [*main, *forced, *estimated]]
     cells += [Cell(MAIN_PRESET, MAIN_PERIOD_S, source, p, truth)
               for source in sources_for(MAIN_PRESET) for p in [MATCHED, *forced]]
     extra = [MATCHED, *(mismatch("mass", s) for s in MISMATCH_SCALES)]

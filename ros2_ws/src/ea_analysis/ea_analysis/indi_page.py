@@ -30,7 +30,10 @@ from ea_model.timing import StateSource
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from ea_analysis.effect_text import effects_note, p_text, paper_form_text
+from ea_analysis.effects import PairedEffectEstimate, Verdict
 from ea_analysis.indi_cells import (
+    ESTIMATED_SUFFIX,
     MAIN_PERIOD_S,
     MAIN_PRESET,
     MISMATCH_PARAMETERS,
@@ -232,17 +235,33 @@ def _cell_head(cell: Cell) -> str:
     return f"| {cell.preset} | {cell.period_s:g} | {cell.perturbation.name} | {cell.state_source} | {cell.source} |"
 
 
+def verdict_text(verdict: Verdict, subject: str = "EA") -> str:
+    """A verdict of :mod:`ea_analysis.effects` naming who is better or worse ('source worse' for source rows)."""
+    return str(verdict).replace("EA ", f"{subject} ", 1)
+
+
+def _corrected(effect: PairedEffectEstimate | None, subject: str = "EA") -> str:
+    """'paper's form [95 % CI] | p (Holm) | verdict' cells of a headline effect."""
+    if effect is None:
+        return "— | — | —"
+    return f"{paper_form_text(effect)} | {p_text(effect.p_holm)} | {verdict_text(effect.verdict, subject)}"
+
+
 def cell_table(cell_rows: Sequence[CellRow]) -> list[str]:
-    """One row per cell: both modes' errors, EA vs baseline, saturation, stops (under :data:`STOPPED_NOTE`)."""
-    lines = [STOPPED_NOTE, "",
+    """One row per cell: both modes' errors, EA vs baseline (the mean of per-seed changes, and the paper's form with
+    its Holm-corrected p-value and verdict), saturation, stops (under the effects note and :data:`STOPPED_NOTE`)."""
+    lines = [effects_note(sum(1 for e in cell_rows if e.ea_vs_baseline.headline is not None),
+                          "EA vs baseline, trk. total"), "", STOPPED_NOTE, "",
              "| preset | T [s] | perturbation | state | xdot source | stopped (baseline / EA) | "
-             "trk. total [m] baseline / EA | EA vs baseline, trk. total [95 % CI] | trk. horizontal [m] | "
-             "trk. vertical [m] | est. pos [m] | saturated steps [%] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "trk. total [m] baseline / EA | EA vs baseline, trk. total [95 % CI] | EA effect, paper's form "
+             "[95 % CI] | p (Holm) | verdict | trk. horizontal [m] | trk. vertical [m] | est. pos [m] | "
+             "saturated steps [%] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for entry in cell_rows:
         lines.append(
             f"{_cell_head(entry.cell)} {_mode_stops(entry)} | {_both(entry, 'trk_pos_rmse_m')} | "
-            f"{_ci(entry.ea_vs_baseline.effects['trk_pos_rmse_m'])} | {_both(entry, 'trk_horizontal_rmse_m')} | "
+            f"{_ci(entry.ea_vs_baseline.effects['trk_pos_rmse_m'])} | {_corrected(entry.ea_vs_baseline.headline)} | "
+            f"{_both(entry, 'trk_horizontal_rmse_m')} | "
             f"{_both(entry, 'trk_vertical_rmse_m')} | {_both(entry, 'est_pos_rmse_m')} | "
             f"{_both(entry, 'saturation_fraction', 100.0)} |")
     return lines
@@ -257,13 +276,17 @@ def _mode_stops(entry: CellRow) -> str:
 def source_table(source_rows: Sequence[SourceRow]) -> list[str]:
     """One row per (cell, mode, source ≠ model): the paired improvement over model-based INDI per metric, and how
     many of the paired flights of the source and of model-based INDI stopped early (under :data:`STOPPED_NOTE`)."""
-    lines = [STOPPED_NOTE, "",
+    lines = [effects_note(sum(1 for r in source_rows if r.vs_model.headline is not None),
+                          f"Source vs model, {METRIC_TITLES[HEADLINE_METRIC]} (b = model, e = the source)"), "",
+             STOPPED_NOTE, "",
              "| preset | T [s] | perturbation | state | xdot source | mode | paired seeds | stopped (source / model) | "
-             + " | ".join(f"{METRIC_TITLES[m]} vs model [95 % CI]" for m in STUDY_METRICS) + " |",
-             "|---|---|---|---|---|---|---|---|" + "---|" * len(STUDY_METRICS)]
+             + " | ".join(f"{METRIC_TITLES[m]} vs model [95 % CI]" for m in STUDY_METRICS)
+             + f" | {METRIC_TITLES[HEADLINE_METRIC]} vs model, paper's form [95 % CI] | p (Holm) | verdict |",
+             "|---|---|---|---|---|---|---|---|" + "---|" * (len(STUDY_METRICS) + 3)]
     for row in source_rows:
         lines.append(f"{_cell_head(row.cell)} {row.mode} | {row.vs_model.paired_n} | {_source_stops(row)} | "
-                     + " | ".join(_ci(row.vs_model.effects[m]) for m in STUDY_METRICS) + " |")
+                     + " | ".join(_ci(row.vs_model.effects[m]) for m in STUDY_METRICS)
+                     + f" | {_corrected(row.vs_model.headline, 'source')} |")
     return lines
 
 
@@ -304,7 +327,8 @@ def source_statement(row: SourceRow, metric: Metric = HEADLINE_METRIC) -> str:
     return (f"* `{row.cell.key}`, {row.mode}: {source} vs model, {METRIC_TITLES[metric]}: "
             f"**{verdict(effect.low, effect.high)}**, {effect.pct:+.2f} % [{effect.low:+.2f}, {effect.high:+.2f}] "
             f"({paired_n} paired seeds; model {three_digits(effect.reference_mean)} m, "
-            f"{source} {three_digits(effect.other_mean)} m{stops}).")
+            f"{source} {three_digits(effect.other_mean)} m{stops})"
+            f"{_corrected_note(row.vs_model.headline, metric, 'source')}.")
 
 
 def ea_statement(entry: CellRow, metric: Metric = HEADLINE_METRIC) -> str:
@@ -315,7 +339,23 @@ def ea_statement(entry: CellRow, metric: Metric = HEADLINE_METRIC) -> str:
     return (f"* `{entry.cell.key}`, {entry.cell.source}: **{EA_VERDICTS[verdict(effect.low, effect.high)]}**, "
             f"{METRIC_TITLES[metric]} {effect.pct:+.2f} % [{effect.low:+.2f}, {effect.high:+.2f}] "
             f"({entry.ea_vs_baseline.paired_n} paired seeds; baseline {three_digits(effect.reference_mean)} m, EA "
-            f"{three_digits(effect.other_mean)} m{stops}).")
+            f"{three_digits(effect.other_mean)} m{stops}){_corrected_note(entry.ea_vs_baseline.headline, metric)}.")
+
+
+def _corrected_note(effect: PairedEffectEstimate | None, metric: Metric, subject: str = "EA") -> str:
+    """'; paper's form … (Holm p …): verdict' after a finding of the headline metric (uncorrected t-interval first)."""
+    if effect is None or metric != HEADLINE_METRIC:
+        return ""
+    return (f"; paper's form {paper_form_text(effect)} (Holm p {p_text(effect.p_holm)}): "
+            f"**{verdict_text(effect.verdict, subject)}**")
+
+
+def corrected_summary(effects: Sequence[PairedEffectEstimate | None], what: str, subject: str = "EA") -> str:
+    """'After the Holm correction …: EA better in a, … of n' over one table's headline effects."""
+    verdicts = [e.verdict for e in effects if e is not None]
+    return (f"* **{what}, after the Holm correction across the {len(verdicts)} rows of its table and the "
+            "equivalence test (TOST at ±2 %)**: "
+            + ", ".join(f"{verdict_text(v, subject)} in {verdicts.count(v)}" for v in Verdict) + ".")
 
 
 Compared = tuple[PairedEffect, str]
@@ -410,12 +450,49 @@ def disturbance_statements(cell_rows: Sequence[CellRow]) -> list[str]:
     return lines
 
 
+ESTIMATED_TARGETS = {"est_pos_rmse_m": 1.2, HEADLINE_METRIC: 1.5}
+"""What issue 19 asked of the EKF with disturbance states, as multiples of the matched cell's RMSE: estimated
+position ≤ 1.2× (every source), tracking ≤ 1.5× (observer- and sensor-based INDI)."""
+
+
+def estimated_disturbance_summary(cell_rows: Sequence[CellRow]) -> list[str]:
+    """The disturbance-state cells (``…_dstates``) against the matched cell of the same source and against the
+    plain EKF's disturbed cell: flights completed, and the RMSE ratios against :data:`ESTIMATED_TARGETS`."""
+    by_key = {(e.cell.preset, e.cell.period_s, e.cell.state_source, e.cell.source, e.cell.perturbation.name): e
+              for e in cell_rows}
+    lines = []
+    for entry in (e for e in cell_rows if e.cell.perturbation.name.endswith(ESTIMATED_SUFFIX)):
+        cell = entry.cell
+        where = (cell.preset, cell.period_s, cell.state_source, cell.source)
+        matched = by_key.get((*where, "matched"))
+        plain = by_key.get((*where, cell.perturbation.name.removesuffix(ESTIMATED_SUFFIX)))
+        if matched is None:
+            continue
+        flown = sum(m.runs for m in entry.modes.values())
+        completed = flown - sum(m.stopped for m in entry.modes.values())
+        parts = [f"{completed} of {flown} flights complete"
+                 + (f" (plain EKF: {sum(m.runs - m.stopped for m in plain.modes.values())} of "
+                    f"{sum(m.runs for m in plain.modes.values())})" if plain is not None else "")]
+        for metric, target in ESTIMATED_TARGETS.items():
+            if metric == HEADLINE_METRIC and cell.source == XdotSource.MODEL:
+                continue
+            ratios = [entry.modes[mode].mean(metric) / matched.modes[mode].mean(metric) for mode in MODES
+                      if matched.modes[mode].mean(metric)]
+            if ratios:
+                worst = max(ratios)
+                parts.append(f"{METRIC_TITLES[metric]} {three_digits(min(ratios))}–{three_digits(worst)}× the "
+                             f"matched cell's over the modes (target ≤ {target:g}×: "
+                             f"{'met' if worst <= target else 'missed'})")
+        lines.append(f"* `{cell.key}`, {cell.source}: " + "; ".join(parts) + ".")
+    return lines
+
+
 def disturbance_reasoning(cells: Sequence[Cell]) -> list[str]:
     """Why the disturbances have the size they have, in the vehicle's own numbers."""
     lines = []
     vehicle = flight_config(MAIN_PRESET).vehicle
-    for perturbation in sorted({c.perturbation for c in cells if c.perturbation.kind == "disturbance"},
-                               key=lambda p: p.name):
+    for perturbation in sorted({c.perturbation for c in cells if c.perturbation.kind == "disturbance"
+                                and not c.perturbation.name.endswith(ESTIMATED_SUFFIX)}, key=lambda p: p.name):
         values = dict(perturbation.overrides)
         force = np.asarray(values.get("sim.disturbance.force_n", (0.0, 0.0, 0.0)), dtype=float)
         torque = np.asarray(values.get("sim.disturbance.torque_nm", (0.0, 0.0, 0.0)), dtype=float)
@@ -495,7 +572,9 @@ def write_page(command: str, page: Path, cells: Sequence[Cell], cell_rows: Seque
     lines += ["", "With `state_source estimate` the controller flies on the EKF's estimate, whose process model has "
               "no disturbance term; with `state_source truth` it flies on the ground truth (EA still takes Σ from "
               "the estimate). The disturbed cells are flown both ways, and the matched model with truth as their "
-              "reference, so estimator and controller effects can be told apart.", "",
+              "reference, so estimator and controller effects can be told apart. The cells named "
+              f"`…{ESTIMATED_SUFFIX}` fly on the estimate of the EKF with disturbance states "
+              "(`estimator.disturbance_states: true`), which estimates the wrench instead of absorbing it.", "",
               "Scores per flight (from its recording): trk = truth vs reference (total, world horizontal x–y, "
               "vertical z), est = truth vs estimate (position), saturated = fraction of control steps at a rotor "
               "limit. Intervals are seed-paired Student-t 95 %: EA vs baseline = 100 (baseline − EA) / baseline, "
@@ -517,15 +596,23 @@ def write_page(command: str, page: Path, cells: Sequence[Cell], cell_rows: Seque
     for source in (s for s in XDOT_SOURCES if s != XdotSource.MODEL):
         if any(r.cell.source == source for r in source_rows):
             lines += [source_summary(source_rows, source, metric) for metric in STUDY_METRICS]
+    lines += [corrected_summary([r.vs_model.headline for r in source_rows],
+                                f"Every source vs model, {METRIC_TITLES[HEADLINE_METRIC]} (the paper's form)",
+                                "source")]
     lines += ["", "By perturbation (over presets, periods and modes; positive = lower error than model):", ""]
     lines += source_by_perturbation(source_rows)
     lines += ["", "Every comparison:", ""]
     lines += [source_statement(row) for row in source_rows]
-    lines += ["", "### Does EA help or hurt?", "", ea_summary(cell_rows), ""]
+    lines += ["", "### Does EA help or hurt?", "", ea_summary(cell_rows),
+              corrected_summary([r.ea_vs_baseline.headline for r in cell_rows],
+                                f"EA vs baseline, {METRIC_TITLES[HEADLINE_METRIC]} (the paper's form)"), ""]
     lines += [ea_statement(entry) for entry in cell_rows]
     disturbed = disturbance_statements(cell_rows)
     if disturbed:
         lines += ["", "### The disturbances against the matched model", "", *disturbed]
+    estimated = estimated_disturbance_summary(cell_rows)
+    if estimated:
+        lines += ["", "### The EKF with disturbance states (`estimator.disturbance_states`)", "", *estimated]
     page.parent.mkdir(parents=True, exist_ok=True)
     page.write_text("\n".join(lines) + "\n")
     return page

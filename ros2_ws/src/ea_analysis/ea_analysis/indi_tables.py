@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from ea_controller.config import Mode, XdotSource
 
+from ea_analysis.effects import PairedEffectEstimate, paired_effect, with_holm
 from ea_analysis.indi_cells import MODES, Cell
 from ea_analysis.run_rows import Metric, RunRow, metric_value
 from ea_analysis.statistics import ModeSummary, mode_summary, relative_improvement_interval
@@ -63,21 +64,31 @@ class PairedComparison:
 
     paired_n: int
     effects: Mapping[Metric, PairedEffect]
+    headline: PairedEffectEstimate | None = None  # HEADLINE_METRIC in the paper's form, Holm across its table
 
-    def columns(self, prefix: str) -> dict[str, int | float]:
-        """``paired_n`` and, per metric, ``{prefix}_{metric}_pct/_low/_high/_reference_mean/_other_mean``."""
-        out: dict[str, int | float] = {"paired_n": self.paired_n}
+    def columns(self, prefix: str) -> dict[str, int | float | str]:
+        """``paired_n`` and, per metric, ``{prefix}_{metric}_pct/_low/_high/_reference_mean/_other_mean``; then, for
+        the headline metric, ``{prefix}_{metric}_paper_pct/_paper_low/_paper_high`` (the paper's form),
+        ``_tost_low_90/_tost_high_90``, ``_p``, ``_p_holm`` and ``_verdict``."""
+        out: dict[str, int | float | str] = {"paired_n": self.paired_n}
         for metric, effect in self.effects.items():
             out.update({f"{prefix}_{metric}_pct": effect.pct, f"{prefix}_{metric}_low": effect.low,
                         f"{prefix}_{metric}_high": effect.high,
                         f"{prefix}_{metric}_reference_mean": effect.reference_mean,
                         f"{prefix}_{metric}_other_mean": effect.other_mean})
+        if self.headline is not None:
+            e, name = self.headline, f"{prefix}_{HEADLINE_METRIC}"
+            out.update({f"{name}_paper_pct": e.paper.mean, f"{name}_paper_low": e.paper.low,
+                        f"{name}_paper_high": e.paper.high, f"{name}_tost_low_90": e.equivalence.low,
+                        f"{name}_tost_high_90": e.equivalence.high, f"{name}_p": e.p_value,
+                        f"{name}_p_holm": e.p_holm, f"{name}_verdict": str(e.verdict)})
         return out
 
 
 def paired_comparison(reference: Sequence[RunRow], other: Sequence[RunRow]) -> PairedComparison:
     """Seed-paired relative improvement of ``other`` over ``reference`` flights for each of
-    :data:`STUDY_METRICS` (the intervals are NaN when no seed pairs up)."""
+    :data:`STUDY_METRICS` (the intervals are NaN when no seed pairs up), and the headline metric's effect in the
+    paper's form (not yet Holm-corrected: :func:`aggregate` does that per table)."""
     theirs = {r["seed"]: r for r in reference}
     ours = {r["seed"]: r for r in other}
     seeds = sorted(set(theirs) & set(ours))
@@ -89,7 +100,19 @@ def paired_comparison(reference: Sequence[RunRow], other: Sequence[RunRow]) -> P
         effects[metric] = PairedEffect(ci.mean, ci.low, ci.high,
                                        float(np.mean(before)) if seeds else math.nan,
                                        float(np.mean(after)) if seeds else math.nan)
-    return PairedComparison(len(seeds), effects)
+    headline = (paired_effect([metric_value(theirs[s], HEADLINE_METRIC) for s in seeds],
+                              [metric_value(ours[s], HEADLINE_METRIC) for s in seeds]) if seeds else None)
+    return PairedComparison(len(seeds), effects, headline)
+
+
+def holm_corrected(comparisons: Sequence[PairedComparison]) -> list[PairedComparison]:
+    """``comparisons`` (one table's rows) with their headline effects Holm-corrected together."""
+    present = [i for i, c in enumerate(comparisons) if c.headline is not None]
+    corrected = with_holm([h for i in present if (h := comparisons[i].headline) is not None])
+    out = list(comparisons)
+    for i, effect in zip(present, corrected, strict=True):
+        out[i] = replace(comparisons[i], headline=effect)
+    return out
 
 
 @dataclass(frozen=True)
@@ -140,7 +163,8 @@ class SourceRow:
 
 def aggregate(rows: Sequence[RunRow], cells: Sequence[Cell]) -> tuple[list[CellRow], list[SourceRow]]:
     """(cell rows, source rows) from the rows of the study's flights, in the order of ``cells`` (cells without
-    flights have no row; a source row needs at least one seed flown by both)."""
+    flights have no row; a source row needs at least one seed flown by both); the headline effects Holm-corrected
+    across all cell rows (EA vs baseline) and across all source rows (source vs model)."""
     groups = group_rows(rows)
     cell_rows, source_rows = [], []
     by_key = {(c.key, c.source): c for c in cells}
@@ -167,6 +191,10 @@ def aggregate(rows: Sequence[RunRow], cells: Sequence[Cell]) -> tuple[list[CellR
                 cell, mode, comparison,
                 stopped=sum(1 for r in by_mode[mode] if r["seed"] in seeds and r.get("stopped")),
                 model_stopped=sum(1 for r in model_mode if r["seed"] in seeds and r.get("stopped"))))
+    cell_rows = [replace(r, ea_vs_baseline=c)
+                 for r, c in zip(cell_rows, holm_corrected([r.ea_vs_baseline for r in cell_rows]), strict=True)]
+    source_rows = [replace(r, vs_model=c)
+                   for r, c in zip(source_rows, holm_corrected([r.vs_model for r in source_rows]), strict=True)]
     return cell_rows, source_rows
 
 

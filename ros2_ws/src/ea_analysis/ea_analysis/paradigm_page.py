@@ -149,11 +149,14 @@ def setting_table(entries: Sequence[CellResult]) -> list[str]:
 
 
 def agnostic_lines(entries: Sequence[CellResult]) -> list[str]:
-    """Is EA's effect the same with every filter? effect(kind) − effect(ekf) per law, awareness and setting."""
-    lines = ["| setting | law · awareness | filter | effect − effect with ekf [95 % CI] | same effect? |",
-             "|---|---|---|---|---|"]
+    """Is EA's effect the same with every filter? effect(kind) − effect(ekf) per law, awareness and setting: the
+    95 % interval (does it exclude 0?) and, as an equivalence test, the 90 % interval inside ±2 points."""
+    lines = ["| setting | law · awareness | filter | effect − effect with ekf [95 % CI] "
+             "| differs (95 % CI excludes 0)? "
+             f"| equivalent (90 % CI inside ±{EQUIVALENCE_MARGIN_PCT:g} points)? |",
+             "|---|---|---|---|---|---|"]
     index = {(r.cell.setting, r.cell.law, r.cell.awareness, r.cell.kind): r for r in entries}
-    same = differ = 0
+    same = differ = equivalent = 0
     for r in entries:
         if r.cell.kind == "ekf":
             continue
@@ -166,13 +169,47 @@ def agnostic_lines(entries: Sequence[CellResult]) -> list[str]:
             by_seed = {int(x["seed"]): metric_value(x, HEADLINE) for x in rows}
             return [by_seed[s] for s in wanted]
 
-        diff = difference_of_effects(pick(reference.baseline), pick(reference.ea), pick(r.baseline), pick(r.ea))
+        samples = (pick(reference.baseline), pick(reference.ea), pick(r.baseline), pick(r.ea))
+        diff = difference_of_effects(*samples)
+        narrow = difference_of_effects(*samples, confidence=0.90)
         holds = diff.low <= 0.0 <= diff.high
-        same, differ = same + holds, differ + (not holds)
+        within = narrow.low > -EQUIVALENCE_MARGIN_PCT and narrow.high < EQUIVALENCE_MARGIN_PCT
+        same, differ, equivalent = same + holds, differ + (not holds), equivalent + within
         lines.append(f"| {setting_title(r.cell)} | {r.cell.law} · {r.cell.awareness} | {r.cell.kind} | "
-                     f"{interval(diff.mean, diff.low, diff.high)} | {'yes (0 inside)' if holds else 'NO'} |")
+                     f"{interval(diff.mean, diff.low, diff.high)} | {'no (0 inside)' if holds else 'yes'} | "
+                     f"{'yes' if within else 'NO'} |")
     lines += ["", f"Of {same + differ} comparisons, EA's effect with another filter differs from its effect with "
-              f"the EKF (95 % interval excludes 0) in {differ} and is indistinguishable in {same}."]
+              f"the EKF (95 % interval excludes 0) in {differ} and is indistinguishable in {same}; it is "
+              f"equivalent within ±{EQUIVALENCE_MARGIN_PCT:g} points (90 % interval) in {equivalent} and not "
+              f"shown equivalent in {same + differ - equivalent}. A difference can be significant and negligible "
+              "at once: paired flights differ only in the filter, so tiny differences are resolved."]
+    return lines
+
+
+def _mean_of(rows: Sequence[RunRow], key: str) -> float:
+    values = [float(v) for r in rows if isinstance(v := r.get(key), int | float) and math.isfinite(float(v))]
+    return sum(values) / len(values) if values else math.nan
+
+
+def filter_lines(entries: Sequence[CellResult]) -> list[str]:
+    """What each filter gives EA to work with (baseline flights, INDI, each setting): the correlations of Σ̄ the
+    additive term reads, the estimate's accuracy, and how far the tracking differs from the EKF's, seed by seed."""
+    lines = ["| setting | filter | mean ρ_vv | mean ρ_vω | mean 1 − det Σ̄ | est RMSE [mm] | trk RMSE [mm] | "
+             "largest per-seed trk difference to ekf |", "|---|---|---|---|---|---|---|---|"]
+    by_key = {(r.cell.setting, r.cell.kind): r for r in entries if r.cell.law == "indi"}
+    for (setting, kind), r in by_key.items():
+        reference = by_key.get((setting, "ekf"))
+        largest = math.nan
+        if reference is not None:
+            ekf = {int(x["seed"]): metric_value(x, HEADLINE) for x in reference.baseline}
+            ratios = [abs(metric_value(x, HEADLINE) / ekf[int(x["seed"])] - 1.0) for x in r.baseline
+                      if int(x["seed"]) in ekf]
+            largest = max(ratios) if ratios else math.nan
+        lines.append(f"| {setting_title(r.cell)} | {kind} | {num(_mean_of(r.baseline, 'sigma_rho_vv_mean'))} | "
+                     f"{num(_mean_of(r.baseline, 'sigma_rho_vw_mean'))} | "
+                     f"{num(_mean_of(r.baseline, 'one_minus_det_sigma_mean'))} | "
+                     f"{_mm(r.mean('est_pos_rmse_m', 'baseline'))} | {_mm(r.mean(HEADLINE, 'baseline'))} | "
+                     + ("—" if not math.isfinite(largest) else f"{num(100 * largest, 2)} %") + " |")
     return lines
 
 
@@ -275,7 +312,9 @@ def write_page(command: str, page: Path, entries: Sequence[CellResult], settings
     for setting in dict.fromkeys(r.cell.setting for r in entries):
         lines += [*setting_table([r for r in entries if r.cell.setting == setting]), ""]
     lines += [f"![EA's effect per cell]({figure.relative_to(page.parent)})", "",
-              "## Is EA's effect the same across filters? (the filtering-agnostic claim)", ""]
+              "## What each filter gives EA to work with (baseline flights, INDI)", ""]
+    lines += filter_lines(entries)
+    lines += ["", "## Is EA's effect the same across filters? (the filtering-agnostic claim)", ""]
     lines += agnostic_lines(entries)
     lines += ["", "## Where EA helps and where it hurts (generated)", ""]
     lines += findings(entries)
@@ -297,12 +336,15 @@ def write_outputs(options: PageOptions, command: str, rows: Sequence[RunRow], ch
     return write_page(command, options.page, entries, settings, checks, figure)
 
 
-def rebuild_page(options: PageOptions, command: str, say: Printer = print) -> int:
-    """The page, figure and cells.csv again from ``<out>/runs.csv``, flying nothing; exit code (2: no CSV)."""
-    loaded = load_rebuild_source("paradigms study", options.out / "runs.csv", None, options.page, say)
+def rebuild_page(options: PageOptions, command: str, say: Printer = print, runs_csv: Path | None = None) -> int:
+    """The page, figure, cells.csv and summary.json again from ``runs_csv`` (default ``<out>/runs.csv``; the graph
+    check from the summary.json beside it), flying nothing; exit code (2: no CSV)."""
+    source = runs_csv or options.out / "runs.csv"
+    loaded = load_rebuild_source("paradigms study", source, None, options.page, say)
     if loaded is None:
         return 2
-    summary = options.out / "summary.json"
+    options.out.mkdir(parents=True, exist_ok=True)
+    summary = source.parent / "summary.json"
     checks: list[GraphCheck] = json.loads(summary.read_text()).get("graph_check", []) if summary.is_file() else []
     write_outputs(options, command, loaded.rows, checks, loaded.invocation)
     say(f"rebuilt {options.page} and {options.out / 'cells.csv'} from {loaded.csv} ({len(loaded.rows)} runs)")

@@ -8,15 +8,18 @@ and ranges; interpretation stays on the pages and in the hand-written README pro
 sentences and checks every number against an independent recomputation from ``results/**/runs.csv``.
 
 Numbers: percentages and interval bounds to two significant digits (:func:`pct`), errors to three
-(:func:`num`), with a real minus sign. ROS-free.
+(:func:`num`), with a real minus sign (both from :mod:`ea_analysis.effect_text`, re-exported here). ROS-free.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from ea_analysis.effect_text import decimals as decimals  # re-exported: the pages format with prose's numbers
+from ea_analysis.effect_text import interval as interval
+from ea_analysis.effect_text import num as num
+from ea_analysis.effect_text import pct as pct
 from ea_analysis.indi_tables import CellRow, PairedEffect, SourceRow
 from ea_analysis.results_page import PAPER_COLUMNS, paper_table
 from ea_analysis.run_rows import Metric, RunRow
@@ -25,29 +28,6 @@ from ea_analysis.sweep_tables import AggregateRow, AwarenessRow, GraphCheck
 
 MODES = ("baseline", "ea")
 MODE_NAMES = {"baseline": "baseline", "ea": "EA"}
-
-
-def decimals(value: float, digits: int) -> int:
-    """Decimal places that show ``value`` to ``digits`` significant digits (none for the integer part's own)."""
-    if value == 0 or not math.isfinite(value):
-        return 0
-    return max(0, digits - 1 - math.floor(math.log10(abs(value))))
-
-
-def pct(value: float) -> str:
-    """A signed percentage to two significant digits (all the integer digits), '−' for minus: '−1.9', '+14',
-    '−448', '−0.0081'."""
-    return f"{value:+.{decimals(value, 2)}f}".replace("-", "−")
-
-
-def num(value: float, digits: int = 3) -> str:
-    """A value to ``digits`` significant digits (all the integer digits), '−' for minus."""
-    return f"{value:.{decimals(value, digits)}f}".replace("-", "−")
-
-
-def interval(mean: float, low: float, high: float) -> str:
-    """'−1.9 % [−2.7, −1.1]'."""
-    return f"{pct(mean)} % [{pct(low)}, {pct(high)}]"
 
 
 def periods_text(periods: Sequence[float]) -> str:

@@ -1,4 +1,4 @@
-"""Read any recording of a flight into a FlightRecord: a graph run's bag or a core run's record file (record.zip).
+"""Read any recording of a flight into a FlightRecord: a run's bag (graph or core) or a core record file (record.zip).
 
 Rows are the control instants: the stamps at which ground truth, /odom, /reference, /cmd and
 /controller/diagnostics are all present, so a bag and the core record of the same flight give the
@@ -8,17 +8,18 @@ Besides the rows, a recording knows things about itself that analysis needs (sco
 :class:`RecordingInfo` holds them — the path, backend, schema version and git revision, and for a
 bag also the message count of every topic, the sim's done manifest (stop reason, real-time late
 steps and largest lag, control steps) and the ``controller.mode`` changes of /parameter_events.
-:func:`read_recording` returns both; :func:`load_recording` only the record.
+:func:`read_recording` returns both; :func:`load_recording` only the record. A core flight's bag
+(``ea_bringup.flight``) is read like a graph's; its ``ea_run_config`` says ``backend: core``.
 
 A bag is read in one pass over its messages (``ea_bag.read_bag_once``): a summary-only probe first
 gives the run configuration (its namespace names the topics), then one indexed read returns every
 wanted topic's payloads, the counts and the metadata together. The fixed-layout topics are decoded in
 bulk (``ea_bag.codec``); the controller's diagnostics (DiagnosticArray of KeyValue strings) by
 :func:`decode_controller_diagnostics`, and the few /parameter_events messages with mcap-ros2-support's
-decoder. A bag whose recorder died (no MCAP summary) is refused unless ``tolerate_truncation``; then it
-is read record by record, once, up to its last complete chunk. A complete bag that cannot be read (a
-corrupt chunk, a payload or a topic type that is not what the stack records) raises RecordingError naming
-the bag, the topic or chunk and what is wrong.
+decoder, from the definition the bag's own schema holds. A bag whose recorder died (no MCAP summary) is
+refused unless ``tolerate_truncation``; then it is read record by record, once, up to its last complete
+chunk. A complete bag that cannot be read (a corrupt chunk, a payload or a topic type that is not what the
+stack records) raises RecordingError naming the bag, the topic or chunk and what is wrong.
 
 Bags of schema 1 (no ``schema_version`` in ``ea_run_config``: absolute topic names, wall-clock MCAP log
 times, a manifest on /sim/step every step and a done manifest without control-step count) are read
@@ -86,6 +87,7 @@ class RunConfig(TypedDict, total=False):
     git_revision: str
     schema_version: str  # absent in schema-1 bags
     namespace: str  # the graph's namespace ('' or absent: the root)
+    backend: str  # a Backend value: 'core' in a core flight's bag (absent: a graph's recorder wrote it)
 
 
 def run_config(metadata: dict[str, dict[str, str]]) -> RunConfig:
@@ -100,6 +102,8 @@ def run_config(metadata: dict[str, dict[str, str]]) -> RunConfig:
         out["schema_version"] = record["schema_version"]
     if "namespace" in record:
         out["namespace"] = record["namespace"]
+    if "backend" in record:
+        out["backend"] = record["backend"]
     return out
 
 
@@ -202,7 +206,7 @@ def _cyclic_gc_paused() -> Iterator[None]:
 
 def read_bag_recording(bag_dir: Path | str, *, tolerate_truncation: bool = False
                        ) -> tuple[FlightRecord, RecordingInfo]:
-    """(FlightRecord, RecordingInfo) of a graph run's bag, from one pass over its messages."""
+    """(FlightRecord, RecordingInfo) of a run's bag (graph or core), from one pass over its messages."""
     with _cyclic_gc_paused():
         return _read_bag_recording(Path(bag_dir), tolerate_truncation)
 
@@ -240,15 +244,22 @@ def _read_bag_recording(bag_dir: Path, tolerate_truncation: bool) -> tuple[Fligh
     if contents.messages.get(events_topic):
         _check_type(contents, events_topic, PARAMETER_EVENT_TYPE)
         try:
+            schema = contents.schemas.get(events_topic)
             changes = parameter_changes([m[2] for m in contents.messages[events_topic]],
-                                        namespace=stored.get("namespace", ""))
+                                        namespace=stored.get("namespace", ""),
+                                        definition=None if schema is None else schema.decode("utf-8"))
         except ValueError as err:
             raise _undecodable(bag_dir, events_topic, err) from err
     record.params_text = params_text
     record.stopped_reason = manifest.reason if manifest is not None else ""
     raw = contents.metadata.get(RUN_CONFIG_METADATA_NAME, {})
-    record.metadata = {"backend": Backend.GRAPH.value, **{k: v for k, v in raw.items() if k in RECORD_METADATA_KEYS}}
-    info = RecordingInfo(path=bag_dir, backend=Backend.GRAPH, schema_version=schema_version,
+    try:
+        backend = Backend(stored.get("backend", Backend.GRAPH.value))
+    except ValueError as err:
+        raise RecordingError(f"{bag_dir}: ea_run_config backend {stored.get('backend')!r} is not one of "
+                             f"{', '.join(b.value for b in Backend)}") from err
+    record.metadata = {"backend": backend.value, **{k: v for k, v in raw.items() if k in RECORD_METADATA_KEYS}}
+    info = RecordingInfo(path=bag_dir, backend=backend, schema_version=schema_version,
                          git_revision=stored.get("git_revision", "unrecorded"),
                          message_counts=dict(contents.counts), manifest=manifest, parameter_changes=changes,
                          complete=contents.complete)
@@ -511,23 +522,25 @@ def _parameter_value_text(value: Any) -> str:  # mcap-ros2-support's dynamic mes
 
 
 def parameter_changes(payloads: Sequence[bytes], names: Sequence[str] = TRACKED_PARAMETERS,
-                      namespace: str | None = None) -> tuple[ParameterChange, ...]:
+                      namespace: str | None = None, definition: str | None = None) -> tuple[ParameterChange, ...]:
     """The changes of the parameters ``names`` in rcl_interfaces/ParameterEvent CDR payloads (bag order).
 
     ``namespace``: keep only the events of nodes directly in it (``""``: the root namespace; None: every
     node). /parameter_events is one topic for the whole domain, so a bag of one vehicle also holds the
     events of the others.
 
-    Decoded with mcap-ros2-support's dynamic decoder from the installed message definition (the text a
-    rosbag2 schema holds); ValueError naming the message index for a payload it cannot decode.
+    Decoded with mcap-ros2-support's dynamic decoder from ``definition`` (the text a rosbag2 schema holds: a
+    bag's own; None: ``ea_bag.interfaces.message_definition``, which loads rosbags' type store); ValueError
+    naming the message index for a payload it cannot decode.
     """
     if not payloads:
         return ()
     from mcap.records import Schema  # mcap (ea_bag's reader) and mcap-ros2-support's dynamic decoder: only bags
     from mcap_ros2.decoder import DecoderFactory  # with /parameter_events messages need them
 
-    schema = Schema(id=1, name=PARAMETER_EVENT_TYPE, encoding="ros2msg",
-                    data=message_definition(PARAMETER_EVENT_TYPE).encode("utf-8"))
+    if definition is None:
+        definition = message_definition(PARAMETER_EVENT_TYPE)
+    schema = Schema(id=1, name=PARAMETER_EVENT_TYPE, encoding="ros2msg", data=definition.encode("utf-8"))
     decode = DecoderFactory().decoder_for("cdr", schema)
     assert decode is not None
     wanted = set(names)

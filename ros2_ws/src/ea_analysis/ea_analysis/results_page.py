@@ -45,6 +45,8 @@ from ea_model.state import QUAT, VEL
 from scipy import stats
 
 from ea_analysis.consistency import ConsistencySummary
+from ea_analysis.effect_text import effects_note, p_text, paper_form_text, pct, per_seed_text
+from ea_analysis.effects import Verdict
 from ea_analysis.metrics import one_minus_det
 from ea_analysis.plotting import MODE_COLOURS
 from ea_analysis.run_rows import Metric, RunRow, nan_if_missing
@@ -56,12 +58,12 @@ from ea_analysis.statistics import (
     stopped_text,
     three_digits,
 )
-from ea_analysis.sweep_tables import AggregateRow, AwarenessRow, GraphCheck, NeesRow
+from ea_analysis.sweep_tables import TABLE_METRICS, AggregateRow, AwarenessRow, GraphCheck, NeesRow
 
 PAPER_TABLE = "table_tracking_rmse.csv"
 """The paper's Table t:err_1, shipped as package data of ea_model (``ea_model/data``)."""
-METRICS: tuple[Metric, ...] = ("est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_yaw_rmse_deg")
-"""The score columns the page tabulates (keys of the sweep's rows and aggregates)."""
+METRICS: tuple[Metric, ...] = TABLE_METRICS
+"""The score columns the page tabulates (keys of the sweep's rows and aggregates): Table t:err_1's four."""
 COLUMN_TITLES: dict[Metric, tuple[str, float]] = {
     "est_pos_rmse_m": ("est. pos [mm]", 1000.0),
     "est_yaw_rmse_deg": ("est. yaw [°]", 1.0),
@@ -255,33 +257,48 @@ def awareness_figures(records: Mapping[tuple[str, float, str], FlightRecord], ou
     return paths
 
 
-def statements(aggregates: Sequence[AggregateRow]) -> list[str]:
-    """Plain findings derived from the numbers: where EA's paired CI excludes zero, and which way."""
+def paper_improvement(period_s: float, metric: Metric) -> float | None:
+    """The paper's own EA improvement of Table t:err_1 at ``period_s`` in percent, 100 (b − e) / b of its two
+    single-run figures (its yellow row); None for a period or column it does not have."""
     paper = paper_table()
+    if (period_s, "baseline") not in paper or (period_s, "ea") not in paper or metric not in PAPER_COLUMNS:
+        return None
+    b, e = paper[(period_s, "baseline")][PAPER_COLUMNS[metric]], paper[(period_s, "ea")][PAPER_COLUMNS[metric]]
+    return 100.0 * (b - e) / b
+
+
+def statements(aggregates: Sequence[AggregateRow]) -> list[str]:
+    """Plain findings derived from the numbers: the verdict of each cell after the Holm correction across its
+    preset's table and the equivalence test, EA's effect in the paper's form beside the mean of per-seed changes,
+    and whether the paper's own improvement lies inside our paper's-form interval."""
     lines = []
     for entry in aggregates:
         metric: Metric
         for metric in ("trk_pos_rmse_m", "est_pos_rmse_m"):
-            improvement = entry.improvement(metric)
-            if improvement is None or not math.isfinite(improvement.pct):
+            effect = entry.effect(metric)
+            if effect is None or not math.isfinite(effect.paper.mean):
                 continue
-            low, high, mean = improvement.low, improvement.high, improvement.pct
-            key = (entry.period_s, "baseline")
+            reported = paper_improvement(entry.period_s, metric)
             claim = ""
-            if key in paper and (entry.period_s, "ea") in paper:
-                b, e = paper[key][PAPER_COLUMNS[metric]], paper[(entry.period_s, "ea")][PAPER_COLUMNS[metric]]
-                reported = 100 * (b - e) / b
-                inside = low <= reported <= high
+            if reported is not None:
+                inside = effect.paper.low <= reported <= effect.paper.high
                 claim = (f"; the paper reports {reported:+.1f} %, "
                          + ("inside our interval: consistent" if inside else "outside our interval: not reproduced"))
-            verdict = ("EA better" if low > 0 else "EA worse" if high < 0 else "no significant difference")
             baseline, ea = entry.modes["baseline"], entry.modes["ea"]
             stops = (f"; {_stops(baseline)} baseline and {_stops(ea)} EA flights stopped early "
                      "(in the means)" if baseline.stopped or ea.stopped else "")
             lines.append(f"* {entry.preset}, T = {entry.period_s:g} s ({entry.mean_speed_mps:.2f} m/s mean), "
-                         f"{COLUMN_TITLES[metric][0]}: {verdict} — improvement {mean:+.2f} % "
-                         f"[{low:+.2f}, {high:+.2f}] (95 % CI, {entry.paired_n} paired seeds){claim}{stops}.")
+                         f"{COLUMN_TITLES[metric][0]}: **{effect.verdict}** (Holm p {p_text(effect.p_holm)}) — "
+                         f"EA effect, paper's form {paper_form_text(effect)}; mean of per-seed changes "
+                         f"{per_seed_text(effect)} ({entry.paired_n} paired seeds){claim}{stops}.")
     return lines
+
+
+def verdict_counts(aggregates: Sequence[AggregateRow], metric: Metric = "trk_pos_rmse_m") -> str:
+    """'EA better in a, worse in b, no difference (±2 %) in c, inconclusive in d of n cells' of one metric, after
+    the Holm correction and the equivalence test."""
+    verdicts = [e.verdict for a in aggregates if (e := a.effect(metric)) is not None]
+    return ", ".join(f"{verdict} in {verdicts.count(verdict)}" for verdict in Verdict) + f" of {len(verdicts)} cells"
 
 
 VERDICT_METRICS: tuple[tuple[Metric, str, float, str], ...] = (
@@ -340,14 +357,13 @@ def verdict_lines(aggregates: Sequence[AggregateRow], preset: str) -> list[str]:
     for metric, _column, _scale, title in VERDICT_METRICS[1:2] + VERDICT_METRICS[0:1]:
         cells = []
         for entry in entries:
-            improvement = entry.improvement(metric)
-            low, high = (math.nan, math.nan) if improvement is None else (improvement.low, improvement.high)
-            pb = paper[(entry.period_s, "baseline")][PAPER_COLUMNS[metric]]
-            pe = paper[(entry.period_s, "ea")][PAPER_COLUMNS[metric]]
-            reported = 100 * (pb - pe) / pb
-            cells.append(low <= reported <= high)
-        summary.append(f"* **EA improvement, {title}**: the paper's improvement lies inside our paired 95 % interval "
-                       f"in {sum(cells)} of {len(cells)} periods.")
+            effect = entry.effect(metric)
+            low, high = (math.nan, math.nan) if effect is None else (effect.paper.low, effect.paper.high)
+            paper_effect = paper_improvement(entry.period_s, metric)
+            cells.append(paper_effect is not None and low <= paper_effect <= high)
+        summary.append(f"* **EA improvement, {title}**: the paper's improvement lies inside our paired 95 % "
+                       f"interval of EA's effect in the paper's form (bootstrap) in {sum(cells)} of {len(cells)} "
+                       "periods.")
     return lines + summary
 
 
@@ -388,8 +404,10 @@ def write_page(command: str, out: Path, aggregates: Sequence[AggregateRow], nees
     lines += [f"* {k}: {v}" for k, v in settings.items()]
     lines += ["", "Each flight is scored from its recording (est = truth vs estimate, trk = truth vs reference, "
               "perceived = estimate vs reference; horizontal = world x–y, vertical = z). EA and baseline flights with "
-              "the same seed share every random stream, so improvements are seed-paired "
-              "(100 (baseline − EA) / baseline, positive = EA better) with Student-t 95 % intervals.", ""]
+              "the same seed share every random stream, so improvements are seed-paired (positive = EA better): EA's "
+              "effect in the paper's form 100 (b̄ − ē) / b̄ with a paired bootstrap 95 % interval beside the mean of "
+              "per-seed changes 100 (b − e) / b with a Student-t 95 % interval; p-values Holm-corrected across each "
+              "table's cells; 'no difference' only after an equivalence test (TOST at ±2 %).", ""]
     lines += graph_check_lines(checks, rows)
     pairs = sorted({a.paired_n for a in aggregates if a.paired_n})
     if pairs:
@@ -402,35 +420,40 @@ def write_page(command: str, out: Path, aggregates: Sequence[AggregateRow], nees
                   "true effect would usually be missed, so 'no significant difference' there means 'smaller "
                   "than that, or absent', not 'absent'.", ""]
     for preset in sorted({a.preset for a in aggregates}):
-        lines += [f"## Table t:err_1, preset `{preset}`", "", STOPPED_NOTE, "",
+        entries = [a for a in aggregates if a.preset == preset]
+        cells = sum(1 for a in entries for m in METRICS if a.effect(m) is not None)
+        lines += [f"## Table t:err_1, preset `{preset}`", "", effects_note(cells), "", STOPPED_NOTE, "",
                   "| T [s] | mean / max speed flown [m/s] | column | baseline (mean ± std) | EA (mean ± std) | "
-                  "stopped (baseline / EA) | improvement [95 % CI] | detectable (80 % power) | paper baseline | "
-                  "paper EA | paper label [m/s] |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
-        for entry in (a for a in aggregates if a.preset == preset):
+                  "stopped (baseline / EA) | EA effect, paper's form [95 % CI] | mean of per-seed changes [95 % CI] | "
+                  "p (Holm) | verdict | detectable (80 % power) | paper baseline | paper EA | paper's effect | "
+                  "paper label [m/s] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for entry in entries:
             for metric in METRICS:
                 title, scale = COLUMN_TITLES[metric]
                 pb = paper.get((entry.period_s, "baseline"), {})
                 pe = paper.get((entry.period_s, "ea"), {})
-                improvement = entry.improvement(metric)
-                ci = (f"{improvement.pct:+.1f} % [{improvement.low:+.1f}, {improvement.high:+.1f}]"
-                      if improvement is not None and math.isfinite(improvement.pct) else "—")
+                improvement, effect = entry.improvement(metric), entry.effect(metric)
                 detectable = math.nan if improvement is None else improvement.detectable_pct
                 power = f"±{detectable:.2g} %" if math.isfinite(detectable) else "—"
+                reported = paper_improvement(entry.period_s, metric)
                 lines.append(
                     f"| {entry.period_s:g} | {entry.mean_speed_mps:.2f} / {entry.max_speed_mps:.2f} | "
                     f"{title} | "
                     f"{mean_std_text(entry.modes['baseline'], metric, scale)} | "
                     f"{mean_std_text(entry.modes['ea'], metric, scale)} | "
-                    f"{_both_stops(entry)} | {ci} | {power} | "
+                    f"{_both_stops(entry)} | {paper_form_text(effect)} | {per_seed_text(effect)} | "
+                    f"{p_text(math.nan if effect is None else effect.p_holm)} | "
+                    f"{'—' if effect is None else effect.verdict} | {power} | "
                     f"{three_digits(pb.get(PAPER_COLUMNS[metric]))} | {three_digits(pe.get(PAPER_COLUMNS[metric]))} | "
+                    f"{'—' if reported is None else pct(reported) + ' %'} | "
                     f"{three_digits(pb.get('velocity_mps'))} |")
             lines.append(
                 f"| {entry.period_s:g} | | saturated steps | "
                 f"{three_digits(entry.modes['baseline'].mean('saturation_fraction'), 100)} % | "
                 f"{three_digits(entry.modes['ea'].mean('saturation_fraction'), 100)} % | "
-                f"{_both_stops(entry)} | | | | | |")
-        lines.append("")
+                f"{_both_stops(entry)} | | | | | | | | | |")
+        lines += ["", f"Verdicts, trk. pos [m]: {verdict_counts(entries)}.", ""]
     lines += ["Paper numbers: Table t:err_1 (`ea_model/data/table_tracking_rmse.csv`). The paper's velocity labels "
               "do not follow from its geometry and periods (see README); the speeds above are those flown.", "",
               f"![RMSE vs speed]({figures.rmse.relative_to(out.parent)})", "",
@@ -458,7 +481,10 @@ def write_page(command: str, out: Path, aggregates: Sequence[AggregateRow], nees
                              f"{mean_std_text(summary, 'trk_horizontal_rmse_m')} | "
                              f"{mean_std_text(summary, 'trk_vertical_rmse_m')} | "
                              f"{mean_std_text(summary, 'perceived_trk_pos_rmse_m')} |")
-    lines += ["", "## What reproduces and what does not (generated from the numbers above)", ""]
+    lines += ["", "## What reproduces and what does not (generated from the numbers above)", "",
+              "Each verdict is that of the cell's table (Holm across the table's cells, TOST at ±2 % before 'no "
+              "difference'); the paper's improvement is compared with our interval of EA's effect in the paper's "
+              "form.", ""]
     lines += statements(aggregates)
     for preset in sorted({a.preset for a in aggregates}):
         verdict = verdict_lines(aggregates, preset)

@@ -1,9 +1,12 @@
 """A sweep's tables, from its per-flight rows: Table t:err_1 per (preset, period), NEES per cell, awareness outcomes.
 
 :func:`aggregate` turns the lemniscate rows of a sweep into one :class:`AggregateRow` per (label, preset,
-period): mean ± std per mode (the flights that stopped early included, and counted) and the seed-paired
+period): mean ± std per mode (the flights that stopped early included, and counted), the seed-paired
 relative improvement of EA over baseline with its Student-t interval and the smallest effect the seeds
-detect with 80 % power. :func:`nees_table` gives the estimator's consistency per (preset, reference, value,
+detect with 80 % power, and, for the columns of Table t:err_1 (:data:`TABLE_METRICS`), EA's effect in the
+paper's form 100 (b̄ − ē) / b̄ with its paired bootstrap interval, the equivalence test and the p-value
+Holm-corrected across the cells of the preset's table (:mod:`ea_analysis.effects`).
+:func:`nees_table` gives the estimator's consistency per (preset, reference, value,
 mode), :func:`awareness_table` the outcome of the lateral steps per (preset, v_y, mode), with what each step
 asks of the vehicle against what it can hold (:func:`maneuver_demand`). :class:`GraphCheck` is one flight
 of the sweep's graph check (re-flown through the node graph by ``ea_experiments.sweep_runner``).
@@ -16,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import TypedDict
 
 import numpy as np
@@ -24,6 +27,7 @@ from ea_controller.virtual_input import limit_thrust_vector
 from ea_flight.flight_config import FlightConfig, flight_config
 from ea_reference.reference import make_reference
 
+from ea_analysis.effects import PairedEffectEstimate, paired_effect, with_holm
 from ea_analysis.run_rows import (
     Metric,
     Overrides,
@@ -46,6 +50,9 @@ from ea_analysis.statistics import (
 METRICS: tuple[Metric, ...] = ("est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_horizontal_rmse_m",
                                "trk_vertical_rmse_m", "trk_yaw_rmse_deg", "perceived_trk_pos_rmse_m")
 """The scores a sweep's aggregate rows average and compare (plus the saturated fraction, averaged only)."""
+TABLE_METRICS: tuple[Metric, ...] = ("est_pos_rmse_m", "est_yaw_rmse_deg", "trk_pos_rmse_m", "trk_yaw_rmse_deg")
+"""The columns of Table t:err_1 (the paper's four RMSEs): the family of one preset's table, Holm-corrected together
+(periods × these metrics)."""
 MODES = ("baseline", "ea")
 
 
@@ -88,14 +95,22 @@ class AggregateRow:
     modes: Mapping[str, ModeSummary]  # baseline, ea
     paired_n: int
     improvements: Mapping[Metric, Improvement]
+    effects: Mapping[Metric, PairedEffectEstimate] = field(default_factory=dict)  # TABLE_METRICS, Holm per table
 
     def improvement(self, metric: Metric) -> Improvement | None:
         """The paired improvement of ``metric`` (None without paired seeds or when it is not compared)."""
         return self.improvements.get(metric)
 
+    def effect(self, metric: Metric) -> PairedEffectEstimate | None:
+        """EA's effect on ``metric`` in the paper's form with its Holm-corrected p-value and verdict (None without
+        paired seeds or outside :data:`TABLE_METRICS`)."""
+        return self.effects.get(metric)
+
     def columns(self) -> dict[str, str | int | float]:
         """The row of aggregate.csv (and of summary.json): the cell, both modes' columns, then the paired
-        ``improvement_{metric}_pct/_low/_high`` and ``detectable_{metric}_pct``."""
+        ``improvement_{metric}_pct/_low/_high`` and ``detectable_{metric}_pct``, then per metric of
+        :data:`TABLE_METRICS` EA's effect in the paper's form ``effect_{metric}_paper_pct/_low/_high``, the TOST
+        interval ``_tost_low_90/_tost_high_90``, ``_p`` and ``_p_holm`` and the ``_verdict``."""
         out: dict[str, str | int | float] = {
             "label": self.label, "preset": self.preset, "period_s": self.period_s, "cycles": self.cycles,
             "mean_speed_mps": self.mean_speed_mps, "max_speed_mps": self.max_speed_mps}
@@ -106,6 +121,12 @@ class AggregateRow:
             out.update({f"improvement_{metric}_pct": improvement.pct, f"improvement_{metric}_low": improvement.low,
                         f"improvement_{metric}_high": improvement.high,
                         f"detectable_{metric}_pct": improvement.detectable_pct})
+        for metric, effect in self.effects.items():
+            out.update({f"effect_{metric}_paper_pct": effect.paper.mean, f"effect_{metric}_paper_low": effect.paper.low,
+                        f"effect_{metric}_paper_high": effect.paper.high,
+                        f"effect_{metric}_tost_low_90": effect.equivalence.low,
+                        f"effect_{metric}_tost_high_90": effect.equivalence.high, f"effect_{metric}_p": effect.p_value,
+                        f"effect_{metric}_p_holm": effect.p_holm, f"effect_{metric}_verdict": str(effect.verdict)})
         return out
 
 
@@ -126,7 +147,8 @@ def improvement(baseline: Sequence[RunRow], ea: Sequence[RunRow], metric: Metric
 
 def aggregate(rows: Sequence[RunRow], metrics: Sequence[Metric] = METRICS) -> list[AggregateRow]:
     """One :class:`AggregateRow` per (label, preset, period) of the lemniscate flights, sorted by label, preset
-    and falling period."""
+    and falling period; with paired seeds, EA's effect on each of :data:`TABLE_METRICS` in the paper's form, its
+    p-value Holm-corrected across the (period, metric) cells of the same (label, preset): one table of the page."""
     out = []
     lemniscate = [r for r in rows if r["reference"] == "lemniscate"]
     for label, preset, period in sorted({(r.get("label", ""), r["preset"], r["value"]) for r in lemniscate},
@@ -143,7 +165,30 @@ def aggregate(rows: Sequence[RunRow], metrics: Sequence[Metric] = METRICS) -> li
             max_speed_mps=float(np.mean([r["max_speed_mps"] for r in group])),
             modes={mode: mode_summary(runs, (*metrics, "saturation_fraction")) for mode, runs in by_mode.items()},
             paired_n=len(pairs), improvements=improvements))
-    return out
+    return with_table_effects(out, rows)
+
+
+def with_table_effects(entries: Sequence[AggregateRow], rows: Sequence[RunRow]) -> list[AggregateRow]:
+    """``entries`` with EA's effect on each of :data:`TABLE_METRICS` (paper's form, bootstrap, TOST), the p-values
+    Holm-corrected per (label, preset) across its periods and metrics (the cells of one table)."""
+    lemniscate = [r for r in rows if r["reference"] == "lemniscate"]
+    raw: dict[tuple[int, Metric], PairedEffectEstimate] = {}
+    for index, entry in enumerate(entries):
+        group = [r for r in lemniscate if (r.get("label", ""), r["preset"], r["value"]) ==
+                 (entry.label, entry.preset, entry.period_s)]
+        by_mode = {m: sorted((r for r in group if r["mode"] == m), key=lambda r: r["seed"]) for m in MODES}
+        pairs = paired(by_mode["baseline"], by_mode["ea"])
+        if not pairs:
+            continue
+        for metric in TABLE_METRICS:
+            raw[(index, metric)] = paired_effect([metric_value(b, metric) for b, _ in pairs],
+                                                 [metric_value(e, metric) for _, e in pairs])
+    corrected: dict[tuple[int, Metric], PairedEffectEstimate] = {}
+    for table in sorted({(e.label, e.preset) for e in entries}):
+        keys = [k for k in raw if (entries[k[0]].label, entries[k[0]].preset) == table]
+        corrected.update(zip(keys, with_holm([raw[k] for k in keys]), strict=True))
+    return [replace(entry, effects={metric: corrected[(index, metric)] for metric in TABLE_METRICS
+                                    if (index, metric) in corrected}) for index, entry in enumerate(entries)]
 
 
 # ------------------------------------------------------------------------------------ consistency

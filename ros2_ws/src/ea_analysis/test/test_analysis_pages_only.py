@@ -278,4 +278,4 @@ def test_the_tables_count_made_up_stops(tmp_path: Path) -> None:
     model_line = next(line for line in indi_page.cell_table(cell_rows) if "| matched |" in line)
     assert model_line.split(" | ")[5] == "2 of 3 / 1 of 3"
     assert all(" | 3 | 2 of 3 / 2 of 3 | " in line or " | 3 | 1 of 3 / 1 of 3 | " in line
-               for line in indi_page.source_table(source_rows)[4:])
+               for line in indi_page.source_table(source_rows) if line.startswith("| paper_text |"))

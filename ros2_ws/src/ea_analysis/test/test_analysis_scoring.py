@@ -403,7 +403,7 @@ def test_graph_score_has_every_field(both_flights: tuple[Path, Path]) -> None:
 
 def test_score_cli_on_both_recordings(both_flights: tuple[Path, Path]) -> None:
     graph_dir, core_dir = both_flights
-    result = _script("score.py", str(graph_dir), str(core_dir / "record.zip"), "--json")
+    result = _script("score.py", str(graph_dir), str(core_dir), "--json")
     assert result.returncode == 0, result.stderr
     graph, core = json.loads(result.stdout)
     assert graph == score_recording(graph_dir) and core == score_recording(core_dir)

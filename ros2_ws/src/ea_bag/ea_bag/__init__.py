@@ -1,7 +1,8 @@
 """ea_bag: rosbag2 (Jazzy) MCAP bags written and read without the rosbag2 C++ stack, and fast
 fixed-layout CDR codecs for the node graph's 1 kHz topics.  ROS-free: importing it imports neither
-rclpy nor any message package (interface ``.msg``/``.json`` files are looked up under
-``AMENT_PREFIX_PATH``).
+rclpy nor any message package (the codecs' layouts come from the installed ``.msg`` files under
+``AMENT_PREFIX_PATH``; a writer's schemas and type hashes from rosbags' Jazzy type store, loaded on
+first use).
 
 A bag is the directory layout that ``ros2 bag record -s mcap`` produces in Jazzy::
 
@@ -14,8 +15,8 @@ where it comes from:
 
 * MCAP header: profile ``ros2``; library :data:`LIBRARY` (this package + mcap-python version).
 * One Schema per message type: name ``pkg/msg/Type``, encoding ``ros2msg``, data = the full message
-  definition exactly as rosbag2's ``LocalMessageDefinitionSource`` builds it
-  (:func:`message_definition`).
+  definition (the type, then every type it uses after a line of 80 ``=`` and ``MSG: pkg/Type``), as
+  rosbags generates it from its Jazzy type store (:func:`message_definition`).
 * One Channel per topic: message encoding ``cdr``; metadata ``offered_qos_profiles`` (the YAML text
   rosbag2 Jazzy serializes with yaml-cpp: a block list of profiles with string policy names) and
   ``topic_type_hash`` (``RIHS01_<sha256 hex>``, see :func:`type_description_hash`).
@@ -28,8 +29,10 @@ where it comes from:
   Jazzy MCAP storage plugin writes right after opening and right before closing), and the run's
   resolved configuration under :data:`RUN_CONFIG_METADATA_NAME` (``ea_run_config``), a flat
   str -> str map, plus anything added with :meth:`BagWriter.add_metadata`.
-* Chunks: zstd-compressed, :data:`DEFAULT_CHUNK_SIZE` (512 KiB uncompressed) each, with chunk CRCs,
-  message indexes and a full summary (schemas, channels, statistics, chunk and metadata indexes).
+* Chunks: zstd-compressed (level :data:`DEFAULT_COMPRESSION_LEVEL`), :data:`DEFAULT_CHUNK_SIZE` (512 KiB
+  uncompressed) each, with chunk CRCs, message indexes and a full summary (schemas, channels, statistics,
+  chunk and metadata indexes): the records mcap-python's writer writes, by :class:`ea_bag.mcap_writer.McapWriter`
+  (byte for byte mcap-python's for the same calls, with a bulk path: :meth:`BagWriter.write_batch`).
 * ``metadata.yaml`` is written when the bag is closed (like rosbag2), in yaml-cpp's block style.
 
 Crash behaviour: records reach the operating system as soon as a chunk is complete, so a writer
@@ -61,6 +64,7 @@ if TYPE_CHECKING:  # the names, for type checkers and readers; at run time they 
         decode_diagnostics,
         decode_diagnostics_many,
         encode_diagnostics,
+        encode_diagnostics_many,
         imu_layout,
         odometry_layout,
         pose_with_covariance_layout,
@@ -68,7 +72,13 @@ if TYPE_CHECKING:  # the names, for type checkers and readers; at run time they 
         twist_with_covariance_layout,
         wrench_layout,
     )
-    from ea_bag.constants import DEFAULT_CHUNK_SIZE, LIBRARY, ROSBAG2_METADATA_NAME, RUN_CONFIG_METADATA_NAME
+    from ea_bag.constants import (
+        DEFAULT_CHUNK_SIZE,
+        DEFAULT_COMPRESSION_LEVEL,
+        LIBRARY,
+        ROSBAG2_METADATA_NAME,
+        RUN_CONFIG_METADATA_NAME,
+    )
     from ea_bag.errors import BagError, BagExistsError, BagNotWritableError, PayloadLayoutError
     from ea_bag.interfaces import message_definition, type_description_hash
     from ea_bag.read import (
@@ -80,7 +90,7 @@ if TYPE_CHECKING:  # the names, for type checkers and readers; at run time they 
         topic_message_counts,
     )
     from ea_bag.recover import recover_bag
-    from ea_bag.write import DEFAULT_QOS_PROFILE, BagWriter
+    from ea_bag.write import DEFAULT_QOS_PROFILE, BagWriter, TopicBatch
 
 #: Public name -> the module that defines it. Importing ``ea_bag`` (or one of its light modules, e.g.
 #: ``ea_bag.errors`` in every node) loads nothing else: mcap, zstandard and the codecs load when a name is used.
@@ -94,6 +104,7 @@ _WHERE = {
     "decode_diagnostics": "ea_bag.codec",
     "decode_diagnostics_many": "ea_bag.codec",
     "encode_diagnostics": "ea_bag.codec",
+    "encode_diagnostics_many": "ea_bag.codec",
     "imu_layout": "ea_bag.codec",
     "odometry_layout": "ea_bag.codec",
     "pose_with_covariance_layout": "ea_bag.codec",
@@ -101,6 +112,7 @@ _WHERE = {
     "twist_with_covariance_layout": "ea_bag.codec",
     "wrench_layout": "ea_bag.codec",
     "DEFAULT_CHUNK_SIZE": "ea_bag.constants",
+    "DEFAULT_COMPRESSION_LEVEL": "ea_bag.constants",
     "LIBRARY": "ea_bag.constants",
     "ROSBAG2_METADATA_NAME": "ea_bag.constants",
     "RUN_CONFIG_METADATA_NAME": "ea_bag.constants",
@@ -119,6 +131,7 @@ _WHERE = {
     "recover_bag": "ea_bag.recover",
     "DEFAULT_QOS_PROFILE": "ea_bag.write",
     "BagWriter": "ea_bag.write",
+    "TopicBatch": "ea_bag.write",
 }
 
 
@@ -134,6 +147,7 @@ def __getattr__(name: str) -> object:
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
+    "DEFAULT_COMPRESSION_LEVEL",
     "DEFAULT_QOS_PROFILE",
     "DIAGNOSTICS_TYPE",
     "LIBRARY",
@@ -146,6 +160,7 @@ __all__ = [
     "BagWriter",
     "FixedLayout",
     "PayloadLayoutError",
+    "TopicBatch",
     "bag_is_complete",
     "canonical_cdr",
     "clock_layout",
@@ -153,6 +168,7 @@ __all__ = [
     "decode_diagnostics_many",
     "diagnostics_arrays",
     "encode_diagnostics",
+    "encode_diagnostics_many",
     "imu_layout",
     "message_definition",
     "odometry_layout",

@@ -55,6 +55,7 @@ __all__ = [
     "decode_diagnostics",
     "decode_diagnostics_many",
     "encode_diagnostics",
+    "encode_diagnostics_many",
     "imu_layout",
     "odometry_layout",
     "pose_with_covariance_layout",
@@ -337,6 +338,36 @@ class FixedLayout:
                 pieces[piece] = data[start:stop]
         return b"".join(pieces)
 
+    def encode_many(self, stamps_ns: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """(N, nbytes) uint8: the payloads of N messages at once, row i = ``encode(stamps_ns[i], values[i])``.
+
+        The template repeated, then the stamps and the float64 runs written through strided views (no per-message
+        Python): what :meth:`ea_bag.write.BagWriter.write_batch` takes. ValueError for a stamp that does not fit
+        builtin_interfaces/Time or values not of shape (N, size).
+        """
+        stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        n = stamps.size
+        array = np.asarray(values, dtype=np.float64)
+        if array.shape != (n, self.size) and not (self.size == 0 and array.size == 0):
+            raise ValueError(f"{self.type_name} layout takes values of shape ({n}, {self.size}) for {n} stamps, "
+                             f"got {array.shape}")
+        out = np.empty((n, self.nbytes), dtype=np.uint8)
+        out[:] = np.frombuffer(self._template, dtype=np.uint8)
+        if self._stamp_offset is not None and n:
+            sec, nanosec = np.divmod(stamps, _NS_PER_S)
+            if sec.min() < -(2**31) or sec.max() >= 2**31:
+                bad = int(stamps[(sec < -(2**31)) | (sec >= 2**31)][0])
+                raise ValueError(f"stamp_ns={bad}: must be an integer number of nanoseconds with sec = stamp_ns // "
+                                 "10**9 in the int32 range [-2**31, 2**31)")
+            offset = self._stamp_offset
+            out[:, offset:offset + 4] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
+            out[:, offset + 4:offset + 8] = nanosec.astype("<u4").view(np.uint8).reshape(n, 4)
+        if n and self.size:
+            data = np.ascontiguousarray(array, dtype="<f8").view(np.uint8).reshape(n, 8 * self.size)
+            for offset, start, stop in self._runs:
+                out[:, offset:offset + 8 * (stop - start)] = data[:, 8 * start:8 * stop]
+        return out
+
     def encode_into(self, buffer: bytearray, stamp_ns: int, values: np.ndarray) -> None:
         """Write stamp and values into ``buffer`` (from :meth:`new_buffer`; its fixed bytes are not rewritten).
 
@@ -529,10 +560,31 @@ def cdr_string(text: str, what: str) -> bytes:
     return _U32.pack(len(data) + 1) + data + b"\x00"
 
 
-def _put_string(out: bytearray, text: str, what: str) -> None:
-    """Append a CDR string at the next 4-aligned offset."""
-    out += bytes(-len(out) % 4)
-    out += cdr_string(text, what)
+#: The status sequence's length (one) and the status's level byte, padded to 4 (the name string follows).
+_ONE_STATUS = tuple(_U32.pack(1) + bytes((level, 0, 0, 0)) for level in range(256))
+#: Padded string blocks (see :func:`_block`) of the texts seen, for the ones that repeat (keys, names, flags).
+_BLOCKS: dict[str, bytes] = {}
+_BLOCKS_MAX = 4096
+#: The string's NUL and the zeros up to the next multiple of 4 bytes, by (length with the NUL) mod 4.
+_TAILS = (b"\x00", b"\x00\x00\x00\x00", b"\x00\x00\x00", b"\x00\x00")
+
+
+def _block(text: str, what: str) -> bytes:
+    """A CDR string (u32 length with NUL, UTF-8 bytes, NUL) followed by the zeros up to the next multiple of 4.
+
+    Every string of a DiagnosticArray starts 4-aligned (relative to the byte after the encapsulation header, which
+    is 4 bytes long, so absolute offsets align alike) and so does whatever follows it; so a message is its blocks
+    laid end to end, the last one without its padding (canonical: nothing past the end)."""
+    block = _BLOCKS.get(text)
+    if block is None:
+        if "\x00" in text:
+            raise ValueError(f"{what} = {text!r}: a ROS string cannot hold a NUL character (readers cut it there)")
+        data = text.encode("utf-8")
+        size = len(data) + 1
+        block = _U32.pack(size) + data + _TAILS[size & 3]
+        if len(_BLOCKS) < _BLOCKS_MAX:
+            _BLOCKS[text] = block
+    return block
 
 
 def encode_diagnostics(
@@ -548,6 +600,8 @@ def encode_diagnostics(
     """Canonical CDR of a DiagnosticArray holding one DiagnosticStatus with ``pairs`` as KeyValues.
 
     ``level`` is the status byte (0 OK, 1 WARN, 2 ERROR, 3 STALE; an int or rclpy's 1-byte bytes).
+    Layout (every string aligned to 4): header (stamp, frame_id), one status (level byte, name, message,
+    hardware_id, the KeyValue sequence).
     """
     if isinstance(level, bytes | bytearray):
         if len(level) != 1:
@@ -555,21 +609,116 @@ def encode_diagnostics(
         level = level[0]
     if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level <= 255:
         raise ValueError(f"level must be a byte value 0..255 (0 OK, 1 WARN, 2 ERROR, 3 STALE), got {level!r}")
-    out = bytearray(_ENCAPSULATION)
-    out += _stamp_bytes(stamp_ns)
-    _put_string(out, frame_id, "header.frame_id")
-    out += bytes(-len(out) % 4)
-    out += _U32.pack(1)  # one status
-    out.append(level)
-    _put_string(out, name, "status.name")
-    _put_string(out, message, "status.message")
-    _put_string(out, hardware_id, "status.hardware_id")
-    out += bytes(-len(out) % 4)
-    out += _U32.pack(len(pairs))
-    for key, value in pairs:
-        _put_string(out, key, "KeyValue key")
-        _put_string(out, value, f"KeyValue {key!r}")
-    return bytes(out)
+    parts = [_ENCAPSULATION, _stamp_bytes(stamp_ns), _block(frame_id, "header.frame_id"), _ONE_STATUS[level],
+             _block(name, "status.name"), _block(message, "status.message"),
+             _block(hardware_id, "status.hardware_id"), _U32.pack(len(pairs))]
+    append, known, pack, tails = parts.append, _BLOCKS.get, _U32.pack, _TAILS
+    for key, value in pairs:  # the hot loop of the controller's 1 kHz diagnostics: blocks inline
+        append(known(key) or _block(key, "KeyValue key"))
+        block = known(value)
+        if block is None:
+            if "\x00" in value:
+                raise ValueError(f"KeyValue {key!r} = {value!r}: a ROS string cannot hold a NUL character "
+                                 "(readers cut it there)")
+            data = value.encode("utf-8")
+            size = len(data) + 1
+            block = pack(size) + data + tails[size & 3]
+        append(block)
+    if pairs:  # the last string ends the message: its padding goes
+        last = parts[-1]
+        parts[-1] = last[:4 + _U32.unpack_from(last)[0]]
+    return b"".join(parts)
+
+
+def _string_column(texts: Sequence[str], what: str) -> tuple[bytes, np.ndarray]:
+    """(the UTF-8 bytes of every text, end to end; each text's byte length) of one column of strings."""
+    joined = "".join(texts)
+    if "\x00" in joined:
+        index = next(i for i, text in enumerate(texts) if "\x00" in text)
+        raise ValueError(f"{what} of message {index} = {texts[index]!r}: a ROS string cannot hold a NUL character "
+                         "(readers cut it there)")
+    if joined.isascii():  # the usual case (numbers, flags): characters are bytes
+        return joined.encode("ascii"), np.fromiter(map(len, texts), dtype=np.int64, count=len(texts))
+    encoded = [text.encode("utf-8") for text in texts]
+    return b"".join(encoded), np.fromiter(map(len, encoded), dtype=np.int64, count=len(encoded))
+
+
+def encode_diagnostics_many(
+    stamps_ns: np.ndarray,
+    name: str,
+    messages: Sequence[str],
+    hardware_id: str,
+    level: int,
+    keys: Sequence[str],
+    values: Sequence[Sequence[str]],
+    *,
+    frame_id: str = "",
+) -> list[bytes]:
+    """N DiagnosticArray payloads at once: payload i is ``encode_diagnostics(stamps_ns[i], name, messages[i],
+    hardware_id, level, [(key, column[i]) for key, column in zip(keys, values)], frame_id=frame_id)``.
+
+    ``values`` holds one column of N strings per key. The payloads are assembled in one numpy buffer (the blocks
+    of :func:`_block`: constant runs broadcast, each column's lengths and characters scattered), so the cost per
+    message is a few numpy element operations, not ~40 Python calls (what a core flight's bag of 10^4 control
+    steps needs). ValueError for a string holding a NUL (naming its column and message) or a bad level.
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    n = stamps.size
+    if len(keys) != len(values) or len(messages) != n or any(len(column) != n for column in values):
+        raise ValueError(f"encode_diagnostics_many: {n} stamps, {len(messages)} messages, {len(keys)} keys and "
+                         f"value columns of {sorted({len(c) for c in values})} entries: every column needs one "
+                         "entry per stamp, one column per key")
+    if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level <= 255:
+        raise ValueError(f"level must be a byte value 0..255 (0 OK, 1 WARN, 2 ERROR, 3 STALE), got {level!r}")
+    if n == 0:
+        return []
+    sec, nanosec = np.divmod(stamps, _NS_PER_S)
+    if sec.min() < -(2**31) or sec.max() >= 2**31:
+        raise ValueError(f"stamp_ns={int(stamps[(sec < -(2**31)) | (sec >= 2**31)][0])}: sec = stamp_ns // 10**9 "
+                         "must be in the int32 range [-2**31, 2**31)")
+    stamp_bytes = np.empty((n, 8), dtype=np.uint8)
+    stamp_bytes[:, :4] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
+    stamp_bytes[:, 4:] = nanosec.astype("<u4").view(np.uint8).reshape(n, 4)
+    # the message as segments: constant runs (bytes), the stamps (raw bytes per message), string columns
+    head = _block(frame_id, "header.frame_id") + _ONE_STATUS[level] + _block(name, "status.name")
+    segments: list[bytes | np.ndarray | tuple[Sequence[str], str]] = [
+        _ENCAPSULATION, stamp_bytes, head, (messages, "status.message"),
+        _block(hardware_id, "status.hardware_id") + _U32.pack(len(keys))]
+    for key, column in zip(keys, values, strict=True):
+        segments += [_block(key, "KeyValue key"), (column, f"KeyValue {key!r}")]
+    columns: dict[int, tuple[bytes, np.ndarray]] = {}
+    lengths = []  # bytes of each segment, per message (or one int for all)
+    last = len(segments) - 1 if keys else -1  # the last string is not padded
+    for j, segment in enumerate(segments):
+        if isinstance(segment, bytes):
+            lengths.append(np.full(n, len(segment), dtype=np.int64))
+        elif isinstance(segment, np.ndarray):
+            lengths.append(np.full(n, segment.shape[1], dtype=np.int64))
+        else:
+            data, sizes = _string_column(*segment)
+            columns[j] = (data, sizes)
+            lengths.append(4 + sizes + 1 if j == last else 4 + (sizes + 4) // 4 * 4)
+    table = np.stack(lengths)  # (segments, N)
+    ends = np.cumsum(table.T.reshape(-1)).reshape(n, len(segments))
+    starts = ends - table.T  # (N, segments): where each segment of each message starts
+    out = np.zeros(int(ends[-1, -1]), dtype=np.uint8)
+    for j, segment in enumerate(segments):
+        where = starts[:, j]
+        if isinstance(segment, bytes):
+            constant = np.frombuffer(segment, dtype=np.uint8)
+            out[where[:, None] + np.arange(constant.size)] = constant
+        elif isinstance(segment, np.ndarray):
+            out[where[:, None] + np.arange(segment.shape[1])] = segment
+        else:
+            data, sizes = columns[j]
+            out[where[:, None] + np.arange(4)] = (sizes + 1).astype("<u4").view(np.uint8).reshape(n, 4)
+            if data:
+                first = np.cumsum(sizes) - sizes  # where each text starts in ``data``
+                index = np.repeat(where + 4 - first, sizes) + np.arange(len(data))
+                out[index] = np.frombuffer(data, dtype=np.uint8)
+    buffer = out.tobytes()
+    bounds = zip(starts[:, 0].tolist(), ends[:, -1].tolist(), strict=True)
+    return [buffer[a:b] for a, b in bounds]
 
 
 def _decode_diagnostics_into(payload: bytes, u32: struct.Struct, head: struct.Struct) -> tuple[int, dict[str, str]]:

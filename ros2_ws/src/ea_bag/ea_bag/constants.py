@@ -19,6 +19,9 @@ LIBRARY = f"ea_bag/1 (mcap-python/{_pkg_version('mcap')})"
 #: Uncompressed chunk size. 512 KiB: a crash loses at most this much of the newest messages, while
 #: zstd still gets ~10x on odometry/IMU streams (mcap-cpp, i.e. ros2 bag record, uses 768 KiB).
 DEFAULT_CHUNK_SIZE = 512 * 1024
+#: zstd level of the chunks. Level 1 compresses a flight's chunks 1.8x faster than mcap-python's level 3 to within
+#: 1 % of its size (2.70 vs 2.71x on a 20 s flight: float noise does not compress further).
+DEFAULT_COMPRESSION_LEVEL = 1
 #: MCAP metadata record holding the run's resolved configuration.
 RUN_CONFIG_METADATA_NAME = "ea_run_config"
 #: MCAP metadata record the rosbag2 MCAP storage plugin writes (key ``serialized_metadata``).

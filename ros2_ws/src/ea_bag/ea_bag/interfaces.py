@@ -1,32 +1,30 @@
-"""ROS interface files without a ROS runtime: message definitions, type hashes and CDR layouts.
+"""ROS interfaces without a ROS runtime: message definitions and type hashes (rosbags), CDR layouts (.msg files).
 
-Interface files (``.msg``, ``.json``) are looked up in ``<prefix>/share/<pkg>/<ns>`` for each prefix
-of ``AMENT_PREFIX_PATH`` (then ``sys.prefix``), as ament_index does.  Nothing here imports rclpy or a
-message package at module import; :func:`type_description_hash` tries rclpy's type support lazily
-(inside the call, guarded) and falls back to the ``.json`` files.
-
-* :func:`message_definition` — the concatenated ``ros2msg`` text rosbag2 Jazzy stores as MCAP schema.
-* :func:`type_description_hash` — ``RIHS01_<sha256>`` (REP-2011), what rosbag2 records per topic.
-* :func:`message_fields` — the fields of a message type with their CDR kind, for layout walkers;
-  ``_cdr_plan`` is the compact form the canonical-CDR walk uses.
+* :func:`message_definition` — the concatenated ``ros2msg`` text a rosbag2 MCAP schema holds, and
+  :func:`type_description_hash` — ``RIHS01_<sha256>`` (REP-2011), what rosbag2 records per topic: both from
+  rosbags' Jazzy type store (``rosbags.typesys``, Stores.ROS2_JAZZY; rosbags is pinned), loaded on the first call
+  (~0.3 s: only a writer of bags needs it; readers and the nodes never load it).
+* :func:`message_fields` — the fields of a message type with their CDR kind, for the layout walkers
+  (:mod:`ea_bag.codec`, :mod:`ea_bag.canonical`), parsed from the installed ``.msg`` files (``<prefix>/share/
+  <pkg>/msg`` for each prefix of ``AMENT_PREFIX_PATH``, then ``sys.prefix``, as ament_index does): every node and
+  the scoring path build their layouts at start, where rosbags' store would cost them its 0.3 s; tested field for
+  field against rosbags' definitions. ``_cdr_plan`` is the compact form the canonical-CDR walk uses.
 """
 
 from __future__ import annotations
 
-import ctypes
 import functools
-import hashlib
-import importlib
-import json
 import os
 import re
 import sys
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from ea_bag.errors import BagError, UnsupportedLayoutError
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 __all__ = [
     "FieldLayout",
@@ -35,30 +33,7 @@ __all__ = [
     "type_description_hash",
 ]
 
-_DEFINITION_SEPARATOR = "=" * 80
 _TYPE_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:([A-Za-z][A-Za-z0-9_]*)/)?([A-Za-z][A-Za-z0-9_]*)$")
-# rosbag2_cpp LocalMessageDefinitionSource: field types in .msg text ("foo_msgs/Bar" in "foo_msgs/Bar[] b")
-_MSG_FIELD_TYPE_RE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
-# rosbag2's list, plus wstring (rosbag2 would look for "<pkg>/wstring" and fall back to IDL).
-_PRIMITIVE_TYPES = frozenset(
-    {
-        "bool",
-        "byte",
-        "char",
-        "float32",
-        "float64",
-        "int8",
-        "uint8",
-        "int16",
-        "uint16",
-        "int32",
-        "uint32",
-        "int64",
-        "uint64",
-        "string",
-        "wstring",
-    }
-)
 
 
 def _split_type(type_name: str) -> tuple[str, str, str]:
@@ -92,147 +67,44 @@ def _interface_file(pkg: str, ns: str, name: str, ext: str) -> Path:
 
 
 # --------------------------------------------------------------------------------------------------
-# Message definitions (MCAP schema data)
+# Message definitions and type hashes: rosbags' Jazzy type store
 # --------------------------------------------------------------------------------------------------
+
+
+@functools.cache
+def _jazzy_store() -> Typestore:
+    """rosbags' type store of ROS 2 Jazzy (imported and built on first use: ~0.3 s)."""
+    from rosbags.typesys import Stores, get_typestore  # lazily: ~0.12-0.3 s, only when a bag is written
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _full_name(type_name: str) -> str:
+    """``pkg/msg/Type`` of a type known to rosbags' Jazzy store; BagError naming the type otherwise."""
+    pkg, ns, name = _split_type(type_name)
+    full = f"{pkg}/{ns}/{name}"
+    if full not in _jazzy_store().fielddefs:
+        raise BagError(f"message type {full} is not in rosbags' ROS 2 Jazzy type store: no definition or type hash "
+                       "for its bag schema (only standard Jazzy interfaces can be recorded)")
+    return full
 
 
 @functools.cache
 def message_definition(type_name: str) -> str:
-    """The concatenated ``ros2msg`` definition rosbag2 Jazzy stores as the MCAP schema data.
+    """The concatenated ``ros2msg`` definition a rosbag2 MCAP schema holds (rosbags' ``generate_msgdef``).
 
-    Root ``.msg`` text, then for each dependency (depth-first; a type's dependencies in sorted order;
-    each type once) a newline, a line of 80 ``=``, ``MSG: pkg/Type`` and that type's ``.msg`` text.
+    The type's fields, then for each type it uses (depth-first, each once) a line of 80 ``=``, ``MSG: pkg/Type``
+    and that type's fields; constants included, comments not. What Foxglove, mcap-ros2-support and rosbags
+    parse a bag's messages with.
     """
-    pkg, ns, name = _split_type(type_name)
-    seen: set[str] = set()
-
-    def load(pkg_: str, ns_: str, name_: str) -> tuple[str, list[str]]:
-        text = _interface_file(pkg_, ns_, name_, ".msg").read_bytes().decode("utf-8")
-        deps = set()
-        for match in _MSG_FIELD_TYPE_RE.finditer(text):
-            dep = match.group(1)
-            if dep in _PRIMITIVE_TYPES:
-                continue
-            deps.add(dep if "/" in dep else f"{pkg_}/{dep}")
-        return text, sorted(deps)
-
-    def append(pkg_: str, ns_: str, name_: str, depth: int) -> str:
-        if depth <= 0:
-            raise BagError(f"message definition of {type_name} nests too deeply")
-        text, deps = load(pkg_, ns_, name_)
-        parts = [text]
-        for dep in deps:
-            if dep in seen:
-                continue
-            seen.add(dep)
-            parts.append(f"\n{_DEFINITION_SEPARATOR}\nMSG: {dep}\n")
-            parts.append(append(*_split_type(dep), depth - 1))
-        return "".join(parts)
-
-    return append(pkg, ns, name, 50)
-
-
-# --------------------------------------------------------------------------------------------------
-# Type hashes (REP-2011)
-# --------------------------------------------------------------------------------------------------
-
-
-def _rihs01(type_description: Mapping[str, object]) -> str:
-    """REP-2011 RIHS01 hash of a serialized TypeDescription (the ``type_description_msg`` JSON)."""
-    hashable = json.loads(json.dumps(type_description))
-    for td in [hashable["type_description"], *hashable["referenced_type_descriptions"]]:
-        for fld in td["fields"]:
-            fld.pop("default_value", None)
-    text = json.dumps(hashable, ensure_ascii=True, allow_nan=False, separators=(", ", ": "))
-    return "RIHS01_" + hashlib.sha256(text.encode("utf-8")).hexdigest()
-
-
-class _RosidlTypeHash(ctypes.Structure):
-    _fields_ = [("version", ctypes.c_uint8), ("value", ctypes.c_uint8 * 32)]
-
-
-_GET_TYPE_HASH_FUNC = ctypes.CFUNCTYPE(ctypes.POINTER(_RosidlTypeHash), ctypes.c_void_p)
-
-
-class _RosidlMessageTypeSupport(ctypes.Structure):
-    # rosidl_runtime_c/message_type_support_struct.h (Iron and later)
-    _fields_ = [
-        ("typesupport_identifier", ctypes.c_char_p),
-        ("data", ctypes.c_void_p),
-        ("func", ctypes.c_void_p),
-        ("get_type_hash_func", _GET_TYPE_HASH_FUNC),
-        ("get_type_description_func", ctypes.c_void_p),
-        ("get_type_description_sources_func", ctypes.c_void_p),
-    ]
-
-
-def _hash_from_type_support(type_name: str) -> str | None:
-    """The hash compiled into the message's C type support (what rcl advertises on the graph).
-
-    Imports rclpy and the message package here, lazily; None if either is unavailable.
-    """
-    pkg, ns, name = _split_type(type_name)
-    try:
-        # rclpy.type_hash exists from Iron on, i.e. where rosidl_message_type_support_t carries
-        # get_type_hash_func; on older distros the struct is shorter and must not be read.
-        importlib.import_module("rclpy.type_hash")
-        cls = getattr(importlib.import_module(f"{pkg}.{ns}"), name)
-        if cls._TYPE_SUPPORT is None:
-            cls.__class__.__import_type_support__()
-        capsule = cls._TYPE_SUPPORT
-    except Exception:
-        return None
-    get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
-    get_pointer.restype = ctypes.c_void_p
-    get_pointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
-    try:
-        address = get_pointer(capsule, None)
-    except Exception:
-        return None
-    if not address:
-        return None
-    support = _RosidlMessageTypeSupport.from_address(address)
-    if not support.get_type_hash_func:
-        return None
-    result = support.get_type_hash_func(address)
-    if not result:
-        return None
-    digest = result.contents
-    return f"RIHS{digest.version:02d}_{bytes(digest.value).hex()}"
-
-
-def _hash_from_json(type_name: str) -> tuple[str | None, str | None]:
-    """(hash listed by rosidl_generator_type_description, hash recomputed per REP-2011)."""
-    pkg, ns, name = _split_type(type_name)
-    try:
-        data = json.loads(_interface_file(pkg, ns, name, ".json").read_text(encoding="utf-8"))
-    except (BagError, OSError, ValueError):
-        return None, None
-    full_name = f"{pkg}/{ns}/{name}"
-    listed = next((h["hash_string"] for h in data.get("type_hashes", []) if h["type_name"] == full_name), None)
-    try:
-        computed = _rihs01(data["type_description_msg"])
-    except (KeyError, TypeError):
-        computed = None
-    return listed, computed
+    return _jazzy_store().generate_msgdef(_full_name(type_name), ros_version=2)[0]
 
 
 @functools.cache
 def type_description_hash(type_name: str) -> str:
-    """``RIHS01_<hex>`` type hash of a message type, as rosbag2 records it (``topic_type_hash``).
-
-    Source, in order: the hash function of the message's C type support, reached from the rclpy
-    message class (``_TYPE_SUPPORT`` capsule -> ``rosidl_message_type_support_t.get_type_hash_func``,
-    exactly what rcl advertises and ``ros2 bag record`` stores); else the ``type_hashes`` entry of
-    ``share/<pkg>/msg/<Type>.json`` generated by rosidl_generator_type_description; else the REP-2011
-    hash recomputed from that JSON's type description.  Empty string if none is available (rosbag2
-    also records an empty hash then).
-    """
-    found = _hash_from_type_support(type_name)
-    if found:
-        return found
-    listed, computed = _hash_from_json(type_name)
-    return listed or computed or ""
+    """``RIHS01_<hex>`` type hash of a message type (REP-2011), as rosbag2 records it (``topic_type_hash``):
+    rosbags' ``hash_rihs01`` (tested equal to what rosidl generates into ``share/<pkg>/msg/<Type>.json``)."""
+    return _jazzy_store().hash_rihs01(_full_name(type_name))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -279,9 +151,21 @@ class FieldLayout:
     nested: tuple[FieldLayout, ...]
 
 
+def _msg_text(pkg: str, ns: str, name: str) -> str:
+    """The .msg text of ``pkg/ns/name``: the installed file, or, for a type whose package this environment lacks
+    (tf2_msgs: the PyPI wheels ship no tf2_msgs), the top-level block of rosbags' definition of it."""
+    try:
+        return _interface_file(pkg, ns, name, ".msg").read_bytes().decode("utf-8")
+    except BagError:
+        type_name = f"{pkg}/{ns}/{name}"
+        if type_name not in _jazzy_store().fielddefs:
+            raise
+        return _jazzy_store().generate_msgdef(type_name, ros_version=2)[0].split("\n" + "=" * 80, 1)[0]
+
+
 def _msg_fields(pkg: str, ns: str, name: str) -> list[tuple[str, str]]:
     """(type string, field name) of a .msg file, parsed the way rosidl_adapter does."""
-    text = _interface_file(pkg, ns, name, ".msg").read_bytes().decode("utf-8").replace("\t", " ")
+    text = _msg_text(pkg, ns, name).replace("\t", " ")
     fields = []
     for raw_line in text.splitlines():
         line = raw_line.split("#", 1)[0].strip()

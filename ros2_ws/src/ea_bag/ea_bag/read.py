@@ -17,7 +17,7 @@ import struct
 import zlib
 from collections import Counter
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from operator import itemgetter
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -122,8 +122,10 @@ class BagContents:
     and the raw CDR messages of the wanted topics.
 
     ``messages[topic]`` is ``[(log_time_ns, publish_time_ns, payload)]`` in log-time order (ties in
-    file order), for every wanted topic (empty list if the bag has none of it).  ``counts`` and
-    ``types`` cover every channel of the bag, wanted or not (topic with no schema: type ``''``).
+    file order), for every wanted topic (empty list if the bag has none of it).  ``counts``,
+    ``types`` and ``schemas`` (the schema's data: the message definition the bag was written with, e.g.
+    for mcap-ros2-support's decoder) cover every channel of the bag, wanted or not (topic with no
+    schema: type ``''``, no entry in ``schemas``).
     """
 
     bag_dir: Path
@@ -132,6 +134,7 @@ class BagContents:
     counts: dict[str, int]  # messages per topic (every channel, 0 included)
     types: dict[str, str]  # topic -> 'pkg/msg/Type'
     messages: dict[str, list[tuple[int, int, bytes]]]  # wanted topic -> [(log_time, publish_time, payload)]
+    schemas: dict[str, bytes] = field(default_factory=dict)  # topic -> its schema's data (ros2msg definition)
 
 
 class _Pass:
@@ -142,6 +145,7 @@ class _Pass:
         self.metadata: dict[str, dict[str, str]] = {}
         self.counts: dict[str, int] = {}
         self.types: dict[str, str] = {}
+        self.schema_data: dict[str, bytes] = {}
         self.messages: dict[str, list[tuple[int, int, bytes]]] = {t: [] for t in sorted(wanted or ())}
         self._zstd = zstandard.ZstdDecompressor()
         self.new_file()
@@ -165,6 +169,8 @@ class _Pass:
         self.counts.setdefault(topic, 0)
         schema = self.schemas.get(channel.schema_id)
         self.types.setdefault(topic, schema.name if schema is not None else "")
+        if schema is not None:
+            self.schema_data.setdefault(topic, bytes(schema.data))
         if self.wanted is None:
             self.messages.setdefault(topic, [])
 
@@ -392,6 +398,7 @@ def read_bag_once(
         counts=state.counts,
         types=state.types,
         messages=state.messages,
+        schemas=state.schema_data,
     )
 
 

@@ -4,12 +4,15 @@ What is written (see the package docstring for the whole format): MCAP header (p
 one Schema per message type (``ros2msg`` definition), one Channel per topic (``cdr``; QoS offer and
 type hash as channel metadata), messages (canonical CDR, log and publish time, sequence 0), the
 ``rosbag2`` metadata record (on open and on close) and the run configuration record, zstd chunks
-with a full summary, and on close ``metadata.yaml`` in yaml-cpp's block style.
+with a full summary, and on close ``metadata.yaml`` in yaml-cpp's block style. Messages go in one by one
+(:meth:`BagWriter.write`, ~5 µs each) or a whole flight's at once (:meth:`BagWriter.write_batch`: numpy-built
+records, the same file), through :class:`ea_bag.mcap_writer.McapWriter`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import json
 import operator
@@ -19,15 +22,16 @@ import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, SupportsIndex, SupportsInt, cast
+from typing import SupportsIndex, SupportsInt, cast
 
+import numpy as np
 import yaml
 from mcap.records import Channel, Message, Schema
-from mcap.writer import CompressionType, Writer
 
 from ea_bag.canonical import canonical_cdr
 from ea_bag.constants import (
     DEFAULT_CHUNK_SIZE,
+    DEFAULT_COMPRESSION_LEVEL,
     LIBRARY,
     MESSAGE_ENCODING,
     METADATA_VERSION,
@@ -38,6 +42,7 @@ from ea_bag.constants import (
 )
 from ea_bag.errors import BagError, BagExistsError, BagNotWritableError, UnsupportedLayoutError
 from ea_bag.interfaces import _cdr_plan, _split_type, message_definition, type_description_hash
+from ea_bag.mcap_writer import MESSAGE_HEADER_SIZE, McapWriter, message_headers
 from ea_bag.metadata import (
     BagMetadata,
     Duration,
@@ -50,7 +55,7 @@ from ea_bag.metadata import (
     TopicWithMessageCount,
 )
 
-__all__ = ["DEFAULT_QOS_PROFILE", "BagWriter"]
+__all__ = ["DEFAULT_QOS_PROFILE", "BagWriter", "TopicBatch"]
 
 # rosbag2 writes an empty bag's start time as time_point::max().
 _EMPTY_BAG_START_NS = 2**63 - 1
@@ -99,7 +104,12 @@ def _yaml_scalar(value: object) -> str:
         return str(value)
     if isinstance(value, float):
         return repr(value)
-    text = str(value)
+    return _yaml_string(str(value))
+
+
+@functools.lru_cache(maxsize=4096)
+def _yaml_string(text: str) -> str:
+    """A string as yaml-cpp emits it (cached: a bag's metadata repeats the same few strings per topic)."""
     if text and _PLAIN_RE.match(text) and not text.startswith("- "):
         try:
             if yaml.safe_load(text) == text:
@@ -274,6 +284,48 @@ def _message_type_name(message: object) -> str:
     return cls.__name__
 
 
+@dataclass(frozen=True)
+class TopicBatch:
+    """Many messages of one topic for :meth:`BagWriter.write_batch`: canonical CDR payloads and their times.
+
+    ``payloads``: an (N, size) uint8 array (fixed-size payloads, e.g. ``FixedLayout.encode_many``) or N
+    ``bytes`` (e.g. ``encode_diagnostics``); written as given, so they must already be canonical CDR.
+    ``log_times`` (N,) integer nanoseconds; ``publish_times`` defaults to them.
+    """
+
+    topic: str
+    log_times: np.ndarray
+    payloads: np.ndarray | Sequence[bytes]
+    publish_times: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.log_times)
+
+
+def _batch_records(batch: TopicBatch, channel_id: int) -> tuple[list[bytes | memoryview], np.ndarray]:
+    """The whole MCAP Message records of a batch (header + payload, one per message) and their sizes."""
+    n = len(batch)
+    log_times = np.asarray(batch.log_times, dtype=np.int64)
+    publish_times = log_times if batch.publish_times is None else np.asarray(batch.publish_times, dtype=np.int64)
+    payloads = batch.payloads
+    if isinstance(payloads, np.ndarray):
+        if payloads.ndim != 2 or payloads.dtype != np.uint8 or payloads.shape[0] != n:
+            raise BagError(f"topic {batch.topic}: payloads must be an ({n}, size) uint8 array, got "
+                           f"{payloads.dtype} {payloads.shape}")
+        width = MESSAGE_HEADER_SIZE + payloads.shape[1]
+        rows = np.empty((n, width), dtype=np.uint8)
+        rows[:, :MESSAGE_HEADER_SIZE] = message_headers(channel_id, log_times, publish_times, payloads.shape[1])
+        rows[:, MESSAGE_HEADER_SIZE:] = payloads
+        flat = rows.reshape(-1).data  # a memoryview over the rows, sliced per message without copies
+        return [flat[i * width:(i + 1) * width] for i in range(n)], np.full(n, width, dtype=np.int64)
+    if len(payloads) != n:
+        raise BagError(f"topic {batch.topic}: {len(payloads)} payloads for {n} log times")
+    sizes = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    heads = message_headers(channel_id, log_times, publish_times, sizes)
+    records: list[bytes | memoryview] = [heads[i].tobytes() + bytes(payloads[i]) for i in range(n)]
+    return records, sizes + MESSAGE_HEADER_SIZE
+
+
 @dataclass
 class _Stats:
     count: int = 0
@@ -285,9 +337,17 @@ class _Stats:
         self.start = log_time if self.start is None else min(self.start, log_time)
         self.end = log_time if self.end is None else max(self.end, log_time)
 
+    def add_many(self, log_times: np.ndarray) -> None:
+        low, high = int(log_times.min()), int(log_times.max())
+        self.count += int(log_times.size)
+        self.start = low if self.start is None else min(self.start, low)
+        self.end = high if self.end is None else max(self.end, high)
+
 
 def _check_time(what: str, value: object) -> int:
     """An integer number of nanoseconds in [0, 2**64); TypeError/ValueError naming ``what`` otherwise."""
+    if type(value) is int and 0 <= value < 2**64:  # the usual case, without the protocol check (~5 µs)
+        return value
     if isinstance(value, bool) or not isinstance(value, SupportsIndex):
         raise TypeError(f"{what} must be an integer number of nanoseconds, got {value!r}")
     nanoseconds = operator.index(value)
@@ -317,6 +377,7 @@ class BagWriter:
         metadata: Mapping[str, str] | None = None,
         custom_data: Mapping[str, str] | None = None,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
+        compression_level: int = DEFAULT_COMPRESSION_LEVEL,
         fsync: bool = False,
         library: str = LIBRARY,
         canonicalize_payloads: bool = True,
@@ -361,8 +422,7 @@ class BagWriter:
             self._undo_dir(created_dir)
             raise BagNotWritableError(f"cannot create {self._mcap_path}: {err.strerror or err}") from err
         self._sink = _UnbufferedSink(raw, fsync)
-        # mcap writes through the file protocol it uses (write, tell, flush), which the sink implements
-        self._writer = Writer(cast(IO[bytes], self._sink), chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = McapWriter(self._sink, chunk_size, compression_level)
         self._lock = threading.RLock()
         self._topics: dict[str, _Topic] = {}
         self._schemas: dict[str, int] = {}
@@ -526,6 +586,45 @@ class BagWriter:
             )
             entry.count += 1
             self._stats.add(log_time)
+
+    def write_batch(self, batches: Sequence[TopicBatch]) -> None:
+        """Record many messages of several topics at once, in log-time order (ties: batch order, then index).
+
+        The file is the one :meth:`write` gives for the same messages written one by one in that order (bytes
+        given as they are: see :class:`TopicBatch`), built with numpy: no per-message Python beyond one slice,
+        so a whole flight (10^5 messages) takes a fraction of a second.
+        """
+        with self._lock:
+            self._check_open()
+            records: list[bytes | memoryview] = []
+            sizes, channels, times = [], [], []
+            written: list[tuple[_Topic, int]] = []
+            for batch in batches:
+                entry = self._topics.get(batch.topic)
+                if entry is None:
+                    raise BagError(f"unknown topic {batch.topic!r} in bag {self._dir}; call add_topic() first")
+                n = len(batch)
+                if n == 0:
+                    continue
+                log_times = np.asarray(batch.log_times, dtype=np.int64)
+                if log_times.min() < 0:
+                    raise ValueError(f"topic {batch.topic}: log_times must be >= 0 ns, got {int(log_times.min())}")
+                batch_records, batch_sizes = _batch_records(batch, entry.channel_id)
+                records += batch_records
+                sizes.append(batch_sizes)
+                channels.append(np.full(n, entry.channel_id, dtype=np.int64))
+                times.append(log_times)
+                written.append((entry, n))
+            if not records:
+                return
+            all_times = np.concatenate(times)
+            order = np.argsort(all_times, kind="stable")
+            ordered = [records[i] for i in order.tolist()]
+            self._writer.add_records(ordered, np.concatenate(sizes)[order], np.concatenate(channels)[order],
+                                     all_times[order])
+            for entry, n in written:
+                entry.count += n
+            self._stats.add_many(all_times)
 
     def _write_raw_message(self, topic: str, message: Message) -> None:
         """Copy a message record as it is (times and sequence kept; used by recover_bag)."""

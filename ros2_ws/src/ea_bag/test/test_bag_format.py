@@ -10,6 +10,7 @@ from __future__ import annotations
 import array
 import contextlib
 import dataclasses
+import json
 import os
 import shutil
 import struct
@@ -36,7 +37,7 @@ from ea_bag import (
     topic_message_counts,
     type_description_hash,
 )
-from ea_bag.interfaces import _hash_from_json, _hash_from_type_support, _interface_file
+from ea_bag.interfaces import _interface_file
 from ea_bag.write import _yaml_dump
 from geometry_msgs.msg import Transform, Twist, WrenchStamped
 from mcap.data_stream import ReadDataStream
@@ -419,15 +420,15 @@ def test_mcap_header_schema_and_channels(sample_bag):
     assert {s.encoding for s in schemas.values()} == {"ros2msg"}
     assert all(ci.compression == "zstd" for ci in summary.chunk_indexes)
     odom_text = schemas["nav_msgs/msg/Odometry"].data.decode()
-    sep = "\n" + "=" * 80 + "\n"
-    assert sep + "MSG: geometry_msgs/Pose\n" in odom_text
-    assert sep + "MSG: std_msgs/Header\n" in odom_text
-    assert sep + "MSG: builtin_interfaces/Time\n" in odom_text
-    # root text is the .msg file verbatim, then the dependencies depth-first, sorted, each once
-    root = _interface_file("nav_msgs", "msg", "Odometry", ".msg").read_text()
-    assert odom_text.startswith(root + sep + "MSG: geometry_msgs/PoseWithCovariance\n")
+    sep = "=" * 80 + "\n"
+    # the fields of the root type, then each type it uses (depth-first, each once), from rosbags' Jazzy store
+    assert odom_text.startswith("std_msgs/Header header\nstring child_frame_id\n"
+                                "geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n"
+                                + sep + "MSG: std_msgs/Header\n")
     names = [block.split("\n", 1)[0] for block in odom_text.split(sep)[1:]]
     assert names == [
+        "MSG: std_msgs/Header",
+        "MSG: builtin_interfaces/Time",
         "MSG: geometry_msgs/PoseWithCovariance",
         "MSG: geometry_msgs/Pose",
         "MSG: geometry_msgs/Point",
@@ -435,9 +436,10 @@ def test_mcap_header_schema_and_channels(sample_bag):
         "MSG: geometry_msgs/TwistWithCovariance",
         "MSG: geometry_msgs/Twist",
         "MSG: geometry_msgs/Vector3",
-        "MSG: std_msgs/Header",
-        "MSG: builtin_interfaces/Time",
     ]
+    jazzy = get_typestore(Stores.ROS2_JAZZY)
+    for name, schema in schemas.items():
+        assert schema.data.decode() == jazzy.generate_msgdef(name, ros_version=2)[0], name
     event_text = schemas["rcl_interfaces/msg/ParameterEvent"].data.decode()
     assert (
         "MSG: rcl_interfaces/Parameter\n" in event_text
@@ -456,15 +458,24 @@ def test_mcap_header_schema_and_channels(sample_bag):
     )
 
 
-def test_type_hash_sources_agree():
-    """Type support (what rcl advertises) == rosidl JSON == REP-2011 recomputation == rosbags."""
+def _rosidl_hash(type_name: str) -> str:
+    """The RIHS01 hash rosidl_generator_type_description wrote into the installed share/<pkg>/msg/<Type>.json (what
+    rcl compiles into the type support and advertises on the graph)."""
+    pkg, ns, name = type_name.split("/")
+    data = json.loads(_interface_file(pkg, ns, name, ".json").read_text(encoding="utf-8"))
+    return next(h["hash_string"] for h in data["type_hashes"] if h["type_name"] == type_name)
+
+
+def test_type_hashes_are_rosbags_and_rosidls():
+    """The recorded hash is rosbags' (the source) and equals the one rosidl generated for the installed packages."""
     jazzy = get_typestore(Stores.ROS2_JAZZY)
     for type_name in TOPICS.values():
-        from_ts = _hash_from_type_support(type_name)
-        listed, computed = _hash_from_json(type_name)
-        assert from_ts is not None, "type support hash unavailable"
-        assert from_ts == listed == computed == jazzy.hash_rihs01(type_name), type_name
-        assert type_description_hash(type_name) == from_ts
+        assert type_description_hash(type_name) == jazzy.hash_rihs01(type_name) == _rosidl_hash(type_name), type_name
+        assert type_description_hash(type_name).startswith("RIHS01_")
+    with pytest.raises(BagError, match="not in rosbags' ROS 2 Jazzy type store"):
+        type_description_hash("ea_nowhere/msg/Missing")
+    with pytest.raises(BagError, match="not in rosbags' ROS 2 Jazzy type store"):
+        message_definition("ea_nowhere/msg/Missing")
 
 
 def test_metadata_records(sample_bag):
@@ -656,7 +667,7 @@ def test_write_misuse(tmp_path):
         writer.write("/odom", Imu(), T0)
     with pytest.raises(TypeError):
         writer.write("/odom", Odometry(), 1.5)
-    with pytest.raises(BagError, match=r"no \.msg file"):
+    with pytest.raises(BagError, match=r"not in rosbags. ROS 2 Jazzy type store"):
         writer.add_topic("/x", "no_such_msgs/msg/Thing")
     with pytest.raises(BagError, match="QoS reliability"):
         writer.add_topic("/y", "std_msgs/msg/String", {"reliability": "sometimes"})

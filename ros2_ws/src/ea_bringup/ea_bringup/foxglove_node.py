@@ -8,23 +8,45 @@ How to look while it flies:
        python -m ea_bringup.foxglove_node --ros-args -p port:=8766 -r __ns:=/uav1   # a namespaced graph
 
 2. In the Foxglove app: "Open connection" -> "Foxglove WebSocket" -> ``ws://127.0.0.1:8765``.
-3. Panels that make sense:
+3. Layouts -> "Import from file..." -> ``docs/foxglove/layout.json`` (how: docs/foxglove/README.md): a 3D
+   panel in ``world`` with the estimate (``base_link``), the truth (``base_link_truth``), the reference
+   frame and path; plots of the tracking and estimation errors, ‖Δ(η)‖ and 1 − det Σ̄; the mode.
+   Other panels that make sense: Plot of ``/odom.pose.pose.position.x`` with
+   ``/sim/ground_truth.pose.pose.position.x`` (log time = header stamp, so the x axis is sim time);
+   Raw Messages of ``/cmd``, ``/controller/diagnostics``, ``/sim/step``; Log panel: ``/rosout``.
+   The 3D panel draws poses from /tf (below): nav_msgs/Odometry itself is not drawn by every app
+   version (the open-source Studio/Lichtblick 3D panel lists PoseStamped, PoseWithCovarianceStamped,
+   Path, not Odometry); ``/position`` (the position fixes with their covariance) draws too.
 
-   * Plot: ``/odom.pose.pose.position.x`` with ``/sim/ground_truth.pose.pose.position.x`` (and y, z;
-     or ``.twist.twist.linear``): the estimate against the truth, i.e. the estimation error the
-     controller flies on.  Log time = header stamp, so the x axis is sim time either way.
-   * 3D, display frame ``world`` (the header frame of every pose here; there is no /tf): add
-     ``/sim/ground_truth`` and ``/odom``.  They are nav_msgs/Odometry: app versions whose 3D panel
-     does not draw that type (the open-source Studio/Lichtblick 3D panel lists PoseStamped and
-     PoseWithCovarianceStamped, not Odometry) show nothing for them; ``/position``
-     (PoseWithCovarianceStamped, the position fixes with their covariance) always draws.  A Foxglove
-     User Script mapping Odometry to geometry_msgs/PoseStamped also works.
-   * Raw Messages or Plot of ``/cmd`` (thrust and torques), ``/controller/diagnostics``, ``/sim/step``;
-     Log panel: ``/rosout``.
+Derived channels (ea_bringup.derived_topics, computed here from the graph's payloads):
 
-What it does: every topic of ``topics`` is advertised as a Foxglove channel from the start, and read
-only while at least one client watches it (subscribed in the app: a panel shows it): a topic nobody
-watches has no reader, so it costs the graph nothing.  A watched topic is read serialized
+* ``/tf`` (tf2_msgs/msg/TFMessage): odom → base_link from /odom, world → base_link_truth from
+  /sim/ground_truth, world → reference from /reference, each stamped with its source's stamp (the
+  REP-105 frame tree of ea_ros.frames); ``/tf_static``: world → odom (identity), sent to every client
+  when it subscribes (latched; the clients already subscribed get it again, harmless for a static
+  transform).
+* ``/controller/ea_diagnostics`` (std_msgs/msg/Float64MultiArray): the controller's diagnostics
+  vector as numbers, field order in ``layout.dim[0].label`` (det_corr, delta_norm, ea, saturated, ...,
+  gain_scale, one_minus_det_corr), from /controller/diagnostics (DiagnosticArray strings, unchanged).
+* ``/flight/errors`` (Float64MultiArray): tracking error ξ_ref − ξ and estimation error ξ̂ − ξ with
+  their norms at each control instant, from /reference, /sim/ground_truth and /odom paired by stamp.
+* ``/reference/path`` (nav_msgs/msg/Path): the reference positions so far (one per 50 ms of reference
+  time), re-sent every 250 ms of reference time.
+
+Why /tf is derived here and not published by the nodes: this environment's ROS 2 comes from PyPI
+wheels without tf2_msgs (no Python message class, no typesupport), so no rclpy node can create a
+/tf publisher over DDS; the bridge needs none: it sends CDR it encodes itself (ea_ros.frames) with
+the schema text from rosbags' Jazzy type store.  With a system ROS 2 install that has tf2_msgs, the
+estimator, the sim and the reference node could publish /tf (and a latched /tf_static) directly,
+for every ROS tool on the domain (rviz2, tf2_echo), from the same encoders; the recorder can write
+the same derived topics into a bag (``DerivedTopics.derive``).  A derived channel's sources are read
+only while a client watches it, exactly like a forwarded topic (below): nothing changes for the
+graph, in lockstep or not.
+
+What it does: every topic of ``topics`` (and every derived channel) is advertised as a Foxglove
+channel from the start, and read only while at least one client watches it or a channel derived from
+it (subscribed in the app: a panel shows it): a topic nobody watches has no reader, so it costs the
+graph nothing.  A watched topic is read serialized
 (``raw=True``: never deserialized) with a BEST_EFFORT, KEEP_LAST(10), VOLATILE reader, so it is never
 part of the lockstep: a RELIABLE writer does not wait for a best-effort reader's acknowledgements,
 and a best-effort reader matches every writer, RELIABLE or not, VOLATILE or TRANSIENT_LOCAL (rcl's
@@ -35,9 +57,11 @@ rosbag2 stores it in a bag (so the app decodes it as it decodes a recorded bag).
 is the fully resolved ROS name: the default topic names are relative (``sim/ground_truth``), so
 ``-r __ns:=/uav1`` moves the bridge under ``/uav1``; ``/rosout`` stays absolute (rcl always publishes
 it there).  ``topics`` entries are ``name`` (a name of the graph's table, relative or absolute) or
-``name:pkg/msg/Type`` for any other topic.  The WebSocket subprotocol is the SDK's
-``foxglove.sdk.v1`` (the v1 protocol under its current name; viewers that offer only
-``foxglove.websocket.v1``, e.g. older Lichtblick releases, are refused with HTTP 400).
+``name:pkg/msg/Type`` for any other topic; the derived channels are always served, relative like the
+graph's names (``-r __ns:=/uav1`` gives ``/uav1/tf``).
+The WebSocket subprotocol is the SDK's ``foxglove.sdk.v1`` (the v1 protocol under its current name;
+viewers that offer only ``foxglove.websocket.v1``, e.g. older Lichtblick releases, are refused with
+HTTP 400).
 
 Log time of a forwarded message: its stamp (sim time), read from CDR bytes 4..12 for every type whose
 first field is a ``std_msgs/Header`` or a ``builtin_interfaces/Time`` (all of the graph's types; for
@@ -46,8 +70,9 @@ time) get the latest sim stamp forwarded, i.e. the graph's clock when they arriv
 app's timeline stays on one clock; before any stamp was seen (e.g. /rosout watched alone), the
 wall-clock receive time.
 
-Never in the way: the callbacks only read 12 bytes and hand the bytes to the SDK, which queues them
-per client (oldest dropped when a client is slow) and returns at once; any error is logged
+Never in the way: the callbacks only read 12 bytes (and, for a watched derived channel, decode and
+encode a few dozen: 5-50 µs per source message, see ea_bringup.derived_topics) and hand the bytes to
+the SDK, which queues them per client (oldest dropped when a client is slow) and returns at once; any error is logged
 (throttled) and swallowed.  What remains is CPU: each watched message costs the bridge process a
 Python callback, on a machine the graph shares; watch what you need (or narrow ``topics``).  The
 bridge's node has no /rosout publisher of its own (``enable_rosout=False``: its log goes to the
@@ -76,18 +101,21 @@ import struct
 import sys
 import threading
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import foxglove
 from ea_bag import message_definition
+from ea_ros.frames import tf_static_payload
 from ea_ros.node_support import spin, spin_node
 from ea_ros.topics import PARAMETER_EVENTS, TOPICS
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ea_bringup.derived_topics import DERIVED, TF_STATIC, DerivedTopics
 
 #: Every topic of the graph (ea_ros.topics, without /parameter_events): subscription name -> ROS type.
 #: Relative names, so that the node namespace (``-r __ns:=/uav1``) applies, ``clock`` included;
@@ -193,13 +221,31 @@ def message_class(type_name: str) -> Any:
 
 @dataclass
 class _Route:
-    """One bridged topic: ROS name as given and resolved, type, stamped or not, channel, reader if watched."""
+    """One bridged topic: ROS name as given and resolved, type, stamped or not, channel."""
 
     name: str
     topic: str
     type_name: str
     stamped: bool
     channel: foxglove.Channel
+
+
+@dataclass
+class _Source:
+    """One ROS topic the bridge may read: for its own channel (``route``) and/or for derived channels (``feeds``).
+
+    ``forward`` and ``outputs`` say what a message does now (set by follow_watchers, read by the callback, both
+    on the executor thread); the subscription exists while either is non-empty.
+    """
+
+    name: str  # subscription name (relative names follow the node namespace)
+    topic: str  # resolved
+    type_name: str
+    stamped: bool
+    route: _Route | None = None
+    feeds: frozenset[str] = frozenset()  # derived channels (relative names) computed from it
+    forward: bool = False
+    outputs: frozenset[str] = frozenset()
     subscription: Any = None
 
 
@@ -207,18 +253,24 @@ class _Watchers(foxglove.ServerListener):
     """Foxglove server listener: which clients watch which channel (called on the SDK's threads).
 
     It only records (and counts changes in ``version``); the node's spin loop makes and drops the
-    subscriptions (rclpy's EventsExecutor has no guard conditions to wake it with).
+    subscriptions (rclpy's EventsExecutor has no guard conditions to wake it with).  ``on_subscribe_hooks``:
+    channel id -> a callable run (on the SDK's thread) each time a client subscribes to that channel, once the
+    subscription is in place (the SDK registers it before it calls the listener): how /tf_static is latched.
     """
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.clients: dict[int, set[int]] = {}  # channel id -> ids of the clients subscribed to it
         self.version = 0
+        self.on_subscribe_hooks: dict[int, Callable[[], None]] = {}
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         with self.lock:
             self.clients.setdefault(channel.id, set()).add(client.id)
             self.version += 1
+        hook = self.on_subscribe_hooks.get(channel.id)
+        if hook is not None:
+            hook()
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         with self.lock:
@@ -236,11 +288,18 @@ def _descriptor(name: str, kind: int, text: str, **extra: Any) -> ParameterDescr
     return ParameterDescriptor(name=name, type=kind, description=text, read_only=True, **extra)
 
 
-class FoxgloveBridgeNode(Node):
-    """Streams the graph's topics, as CDR with their ros2msg schemas, over the Foxglove WebSocket protocol.
+def _schema(type_name: str) -> tuple[foxglove.Schema, str]:
+    """The ros2msg schema of a type (its definition from rosbags' Jazzy type store, as a bag holds it)."""
+    definition = message_definition(type_name)
+    return foxglove.Schema(name=type_name, encoding="ros2msg", data=definition.encode("utf-8")), definition
 
-    Every topic is advertised from the start; the ROS reader of a topic exists only while at least
-    one client watches it, so topics nobody looks at cost the graph nothing (no reader to send to).
+
+class FoxgloveBridgeNode(Node):
+    """Streams the graph's topics, as CDR with their ros2msg schemas, over the Foxglove WebSocket protocol,
+    plus the derived channels (/tf, /tf_static, numeric diagnostics, errors, the reference path).
+
+    Every channel is advertised from the start; the ROS reader of a topic exists only while at least one
+    client watches it or a channel derived from it, so what nobody looks at costs the graph nothing.
     """
 
     def __init__(self) -> None:
@@ -261,14 +320,38 @@ class FoxgloveBridgeNode(Node):
         self.clock_ns: int | None = None  # latest sim stamp seen: log time of unstamped messages
         self.foxglove_context = foxglove.Context()  # private: nothing else in the process logs to this server
         self.routes: list[_Route] = []
+        self.sources: dict[str, _Source] = {}  # resolved topic -> source
         for name, type_name in parse_topic_entries(entries):
             message_class(type_name)  # fail at start, naming the type, if it is not installed
-            definition = message_definition(type_name)
             topic = self.resolve_topic_name(name)
-            schema = foxglove.Schema(name=type_name, encoding="ros2msg", data=definition.encode("utf-8"))
+            if topic in self.sources:
+                self.get_logger().warning(f"topics entry '{name}': {topic} is bridged already; entry ignored")
+                continue
+            schema, definition = _schema(type_name)
             channel = foxglove.Channel(topic, schema=schema, message_encoding="cdr", context=self.foxglove_context)
-            self.routes.append(_Route(name, topic, type_name, has_leading_sim_stamp(type_name, definition), channel))
+            route = _Route(name, topic, type_name, has_leading_sim_stamp(type_name, definition), channel)
+            self.routes.append(route)
+            self.sources[topic] = _Source(name, topic, type_name, route.stamped, route)
+        derived_names = [topic.name for topic in DERIVED]  # all of them: each costs nothing until watched
+        # /tf_static goes out when a client subscribes (below), never through derive()
+        self.deriver = DerivedTopics([n for n in derived_names if n != TF_STATIC], self.get_namespace())
+        self.derived_channels: dict[str, foxglove.Channel] = {}  # relative derived name -> channel
+        self._derived_by_topic = {resolved: name for name, resolved in self.deriver.names.items()}
+        by_name = {topic.name: topic for topic in DERIVED}
+        for name in derived_names:
+            schema, _ = _schema(by_name[name].type_name)
+            self.derived_channels[name] = foxglove.Channel(
+                self.deriver.names[name], schema=schema, message_encoding="cdr", context=self.foxglove_context)
+            for source_name in by_name[name].sources:
+                topic = self.resolve_topic_name(source_name)
+                if topic not in self.sources:
+                    type_name = GRAPH_TOPICS[source_name]
+                    self.sources[topic] = _Source(source_name, topic, type_name,
+                                                  has_leading_sim_stamp(type_name, message_definition(type_name)))
+                self.sources[topic].feeds |= {name}
         self.watchers = _Watchers()
+        if TF_STATIC in self.derived_channels:
+            self.watchers.on_subscribe_hooks[self.derived_channels[TF_STATIC].id()] = self._send_static
         self.followed_version = 0
         try:
             server = foxglove.start_server(name="ea_foxglove", host=self.host, port=self.port,
@@ -276,41 +359,60 @@ class FoxgloveBridgeNode(Node):
         except Exception as err:  # port taken, address not local, ...
             raise RuntimeError(f"cannot serve Foxglove WebSocket on {self.host}:{self.port}: {err}") from None
         self.server: foxglove.WebSocketServer | None = server
+        served = [r.topic for r in self.routes] + [self.deriver.names[n] for n in self.derived_channels]
         self.get_logger().info(f"Foxglove WebSocket on ws://{self.host}:{server.port} "
-                               f"({len(self.routes)} topics: {', '.join(r.topic for r in self.routes)})")
+                               f"({len(served)} channels: {', '.join(served)})")
 
     def follow_watchers(self) -> None:
-        """Read the topics clients watch, drop the others (executor thread, between callbacks)."""
+        """Read the topics clients watch (directly or through a derived channel), drop the others (executor
+        thread, between callbacks)."""
         if self.watchers.version == self.followed_version:
             return
         self.followed_version, watched = self.watchers.watched()
-        for index, route in enumerate(self.routes):
-            clients = watched.get(route.channel.id(), 0)
-            if clients and route.subscription is None:
-                route.subscription = self.create_subscription(
-                    message_class(route.type_name), route.name, functools.partial(self._forward, index),
+        derived_watched = frozenset(name for name, channel in self.derived_channels.items() if channel.id() in watched)
+        for source in self.sources.values():
+            source.forward = source.route is not None and source.route.channel.id() in watched
+            source.outputs = source.feeds & derived_watched
+            readers = ([f"{watched[source.route.channel.id()]} client(s)"] if source.forward and source.route else [])
+            readers += sorted(self.deriver.names[n] for n in source.outputs)
+            if (source.forward or source.outputs) and source.subscription is None:
+                source.subscription = self.create_subscription(
+                    message_class(source.type_name), source.name, functools.partial(self._forward, source.topic),
                     BRIDGE_QOS, raw=True)
-                self.get_logger().info(f"reading {route.topic}: {clients} client(s) watching")
-            elif not clients and route.subscription is not None:
-                self.destroy_subscription(route.subscription)
-                route.subscription = None
-                self.get_logger().info(f"stopped reading {route.topic}: nobody watching")
+                self.get_logger().info(f"reading {source.topic}: for {', '.join(readers)}")
+            elif not (source.forward or source.outputs) and source.subscription is not None:
+                self.destroy_subscription(source.subscription)
+                source.subscription = None
+                self.get_logger().info(f"stopped reading {source.topic}: nobody watching")
 
-    def _forward(self, index: int, data: bytes) -> None:
-        """Subscription callback: hand the CDR bytes to the SDK (never blocks, never raises)."""
+    def _forward(self, topic: str, data: bytes) -> None:
+        """Subscription callback: hand the CDR bytes (and what is derived from them) to the SDK (never blocks,
+        never raises)."""
         try:
-            route = self.routes[index]
-            stamp = cdr_stamp_ns(data) if route.stamped else None
+            source = self.sources[topic]
+            stamp = cdr_stamp_ns(data) if source.stamped else None
             if stamp is not None:
                 self.clock_ns = stamp
             elif self.clock_ns is not None:
                 stamp = self.clock_ns
             else:
                 stamp = time.time_ns()
-            route.channel.log(data, log_time=stamp)
+            if source.forward and source.route is not None:
+                source.route.channel.log(data, log_time=stamp)
+            if source.outputs:
+                channels = self.derived_channels
+                for name, payload in self.deriver.derive(topic, stamp, data, source.outputs):
+                    channels[self._derived_by_topic[name]].log(payload, log_time=stamp)
         except Exception as err:  # a bridge must not take the node down: report and go on
-            self.get_logger().error(f"forwarding topic #{index}: {type(err).__name__}: {err}",
-                                    throttle_duration_sec=5.0)
+            self.get_logger().error(f"forwarding {topic}: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
+
+    def _send_static(self) -> None:
+        """/tf_static to the clients subscribed to it (SDK thread, when one subscribes): latched by re-sending."""
+        try:
+            stamp = self.clock_ns if self.clock_ns is not None else time.time_ns()
+            self.derived_channels[TF_STATIC].log(tf_static_payload(), log_time=stamp)
+        except Exception as err:  # never raise into the SDK
+            self.get_logger().error(f"sending /tf_static: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
 
     def run(self, executor: Any) -> int:
         """Spin until SIGINT/SIGTERM (ea_ros.node_support.spin ends the loop between callbacks), then 0."""
@@ -330,6 +432,8 @@ class FoxgloveBridgeNode(Node):
             server.stop()
             for route in self.routes:
                 route.channel.close()
+            for channel in self.derived_channels.values():
+                channel.close()
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -157,7 +157,7 @@ def check_output_dir(out_dir: Path | str) -> Path:
     """Create ``out_dir`` and make sure a run can be written there, before anything starts.
 
     Raises :class:`OutputDirError` naming the path and the reason: ``out_dir/bag`` or
-    ``out_dir/record.npz`` exists (a recording is never overwritten), a parent is not a directory, or
+    ``out_dir/record.zip`` exists (a recording is never overwritten), a parent is not a directory, or
     the directory cannot be created or written (checked with a probe file, so it holds for root too).
     """
     out_dir = Path(out_dir)
@@ -165,8 +165,8 @@ def check_output_dir(out_dir: Path | str) -> Path:
     if bag_dir.exists() and (not bag_dir.is_dir() or any(bag_dir.iterdir())):
         raise OutputDirError(f"output {bag_dir}: exists and is not empty (a bag is never overwritten); "
                              "choose another --out or remove it")
-    if (out_dir / "record.npz").exists():
-        raise OutputDirError(f"output {out_dir / 'record.npz'}: exists (a record is never overwritten); "
+    if (out_dir / "record.zip").exists():
+        raise OutputDirError(f"output {out_dir / 'record.zip'}: exists (a record is never overwritten); "
                              "choose another --out or remove it")
     existing = out_dir
     while not existing.exists() and existing != existing.parent:

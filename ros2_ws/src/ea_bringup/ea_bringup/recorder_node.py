@@ -13,6 +13,9 @@ to one step, it is the message's own stamp (what the clock reads when the graph 
 so lockstep log times are deterministic. /rosout and /parameter_events get the latest /clock. The
 MCAP ``publish_time`` is the wall-clock receive time (what bench.py's latency figures read). So a
 bag's duration is the simulated duration. Topic names in the bag are the resolved (namespaced) names.
+The bag also holds the derived topics of ea_bringup.derived_topics (tf, tf_static, controller/ea_diagnostics,
+flight/errors), computed from the recorded payloads when the flight is over (the recorder only keeps the source
+messages meanwhile), each at its source message's log time.
 
 /rosout is read TRANSIENT_LOCAL (rcl's rosout publishers offer it, depth 1000), so log lines published
 before the recorder matched are delivered too. /parameter_events publishers are VOLATILE: the nodes wait
@@ -46,6 +49,8 @@ from ea_ros.topics import CLOCK, SIM_STEP, TOPICS, Qos, Role, Topic, published_b
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import Executor
 from rclpy.node import Node
+
+from ea_bringup.derived_topics import BagDerivation
 
 BAG_SCHEMA_VERSION = 2
 """Version of what a bag holds and how (2: relative topics, log_time on the sim clock, no per-step manifest)."""
@@ -112,9 +117,12 @@ class RecorderNode(Node):
             qos = {"history": "keep_all", "reliability": "reliable",
                    "durability": "transient_local" if topic.qos == Qos.ROSOUT else "volatile"}
             writer.add_topic(self.resolved[topic.name], topic.type_name, qos, canonical=topic.name in fixed)
+        self.derivation = BagDerivation(self.get_namespace())  # /tf, /tf_static, numeric EA diagnostics, errors
+        self.derivation.declare(writer)
         self.writer = writer
         for item in self.pending:
             self.writer.write(*item)
+            self.derivation.collect(item[0], item[2], item[3], item[1])
         self.pending.clear()
 
     def _receiver(self, topic: Topic) -> Callable[[bytes], None]:
@@ -133,6 +141,7 @@ class RecorderNode(Node):
             self.pending.append(item)
         else:
             self.writer.write(*item)
+            self.derivation.collect(item[0], log_time, wall, data)
         self.counts[topic.name] += 1
         if topic is SIM_STEP:
             manifest = decode_manifest(data)
@@ -196,6 +205,7 @@ class RecorderNode(Node):
         missing = {topic: (self.counts.get(topic, 0), n) for topic, n in self.done.counts.items()
                    if topic in self.counts and self.counts[topic] < n}
         assert self.writer is not None
+        self.derivation.write(self.writer)  # derived at the end: the flight's messages are never delayed by it
         self.writer.close()
         if missing:
             text = ", ".join(f"{t} {have}/{n}" for t, (have, n) in sorted(missing.items()))

@@ -29,8 +29,10 @@ def warm_kernels() -> float:
 
     for preset, mode in (("paper_text", "ea"), ("paper_code", "baseline")):
         run_closed_loop(flight_config(preset, {"controller.mode": mode}), 0.02)
-    for kind in ({"estimator.kind": "ukf"}, {"estimator.kind": "iekf"}, {"estimator.disturbance_states": True}):
-        run_closed_loop(flight_config("paper_text", {"controller.mode": "ea", **kind}), 0.02)
+    filters: tuple[dict[str, str | bool], ...] = ({"estimator.kind": "ukf"}, {"estimator.kind": "iekf"},
+                                                   {"estimator.disturbance_states": True})
+    for estimator in filters:
+        run_closed_loop(flight_config("paper_text", {"controller.mode": "ea", **estimator}), 0.02)
     for law in ("indi", "geometric"):
         for awareness in ("additive", "parametric"):
             run_closed_loop(flight_config("paper_text", {"controller.mode": "ea", "controller.law": law,

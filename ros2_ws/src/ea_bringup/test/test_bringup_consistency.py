@@ -1,9 +1,11 @@
 """Filter consistency of flown flights: the NEES of /odom against the simulator's truth (not the filter's model).
 
-Flights: the ROS-free closed loop (``fly(config, 20 s, "core")``: ea_sim's plant and sensors, the EKF,
+Flights: the ROS-free closed loop (``fly(config, 20 s, "core")``: ea_sim's plant and sensors, the filter,
 the controller) on the paper_text preset, hover and the T = 20 s lemniscate, seeds 0-9 each (even
 seeds baseline, odd seeds EA: the controller only shapes the trajectory, the filter knows the
-command, so E[NEES] = 6 either way); and one short graph flight through the real processes.
+command, so E[NEES] = 6 either way), for every ``estimator.kind`` (ekf, ukf, iekf: each publishes the same
+/odom, so the same check applies; the paradigms study gives the lemniscate's over 20 seeds per kind); and one
+short graph flight through the real processes.
 
 The NEES is computed here, independently of ea_analysis: from each row's truth and its /odom
 vector (estimate + 6x6 pose and twist covariances) with scipy's rotations. Pose block: position and
@@ -62,6 +64,7 @@ SEEDS = tuple(range(10))
 DURATION_S = 20.0
 BLOCK_DOF = 6
 CONFIDENCE = 0.95
+KINDS = ("ekf", "ukf", "iekf")
 REFERENCES: dict[str, dict[str, Any]] = {"hover": {"reference.kind": "hover"},
               "lemniscate_T20": {"reference.kind": "lemniscate", "reference.period_s": 20.0}}
 GRAPH_DOMAIN_ID = 88
@@ -103,10 +106,12 @@ class FlownNees:
     twist: float
 
 
-def fly_seed(reference: str, seed: int) -> tuple[FlownNees, FlightRecord]:
-    """One 20 s core flight of the preset (even seeds baseline, odd seeds EA) and its run-averaged NEES."""
+def fly_seed(reference: str, seed: int, kind: str = "ekf") -> tuple[FlownNees, FlightRecord]:
+    """One 20 s core flight of the preset with filter ``kind`` (even seeds baseline, odd seeds EA) and its
+    run-averaged NEES."""
     mode = "baseline" if seed % 2 == 0 else "ea"
-    config = flight_config(PRESET, {**REFERENCES[reference], "seed": seed, "controller.mode": mode})
+    config = flight_config(PRESET, {**REFERENCES[reference], "seed": seed, "controller.mode": mode,
+                                    "estimator.kind": kind})
     record = fly(config, DURATION_S, "core").record
     assert record is not None
     assert record.stopped_reason == "", record.stopped_reason
@@ -117,29 +122,30 @@ def fly_seed(reference: str, seed: int) -> tuple[FlownNees, FlightRecord]:
 
 
 @functools.cache
-def monte_carlo(reference: str) -> tuple[tuple[FlownNees, ...], FlightRecord]:
+def monte_carlo(reference: str, kind: str = "ekf") -> tuple[tuple[FlownNees, ...], FlightRecord]:
     """The run-averaged NEES of every seed, and the record of the first seed (the others are not kept)."""
-    first, first_record = fly_seed(reference, SEEDS[0])
-    return (first, *(fly_seed(reference, seed)[0] for seed in SEEDS[1:])), first_record
+    first, first_record = fly_seed(reference, SEEDS[0], kind)
+    return (first, *(fly_seed(reference, seed, kind)[0] for seed in SEEDS[1:])), first_record
 
 
+@pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("reference", sorted(REFERENCES))
-def test_mean_nees_over_seeds_lies_in_the_band_of_that_mean(reference: str) -> None:
-    flights = monte_carlo(reference)[0]
+def test_mean_nees_over_seeds_lies_in_the_band_of_that_mean(reference: str, kind: str) -> None:
+    flights = monte_carlo(reference, kind)[0]
     low, high = band_of_mean(len(flights))
     pose = np.array([f.pose for f in flights])
     twist = np.array([f.twist for f in flights])
     # figures (the spread of the per-seed means gives the effective samples per seed, 12 / variance)
-    print(f"{PRESET} {reference}, {len(flights)} seeds: pose NEES {pose.mean():.3f} (per seed {pose.min():.2f}-"
+    print(f"{PRESET} {reference} {kind}, {len(flights)} seeds: pose NEES {pose.mean():.3f} (per seed {pose.min():.2f}-"
           f"{pose.max():.2f}, sd {pose.std(ddof=1):.2f}), twist NEES {twist.mean():.3f} (per seed {twist.min():.2f}-"
           f"{twist.max():.2f}, sd {twist.std(ddof=1):.2f}); band of the mean [{low:.2f}, {high:.2f}]")
-    assert low <= pose.mean() <= high, (reference, "pose", pose.mean(), (low, high), pose)
-    assert low <= twist.mean() <= high, (reference, "twist", twist.mean(), (low, high), twist)
+    assert low <= pose.mean() <= high, (reference, kind, "pose", pose.mean(), (low, high), pose)
+    assert low <= twist.mean() <= high, (reference, kind, "twist", twist.mean(), (low, high), twist)
 
 
 def test_ea_analysis_nees_equals_the_independent_computation() -> None:
     """The library's batched NEES (ea_model rotations, stacked solve) agrees with scipy's rotations here."""
-    first_record = monte_carlo("lemniscate_T20")[1]
+    first_record = monte_carlo("lemniscate_T20", "ekf")[1]
     mine_pose, mine_twist = independent_block_nees(first_record)
     library_pose, library_twist = record_block_nees(first_record)
     np.testing.assert_allclose(library_pose, mine_pose, rtol=1e-6, atol=1e-9)

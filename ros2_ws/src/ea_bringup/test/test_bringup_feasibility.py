@@ -125,7 +125,7 @@ def test_lemniscate_t10_yaw_warns_and_flies(tmp_path: Path) -> None:
     assert float(yaw["limit"]) == pytest.approx(limit, rel=5e-3)  # printed to 3 significant digits
     assert limit < float(yaw["demand"]) <= 2.0 * limit
     assert float(yaw["demand"]) == pytest.approx(3.2, abs=0.05)  # the README's "3.2 rad/s²"
-    assert (tmp_path / "run" / "record.zip").is_file()
+    assert (tmp_path / "run" / "bag" / "metadata.yaml").is_file()
 
 
 def test_speed_100_is_refused_naming_quantity_demand_and_limit(tmp_path: Path) -> None:
@@ -149,7 +149,7 @@ def test_allow_infeasible_flies_what_would_be_refused(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     assert "refused" not in result.stderr
     assert "vertical thrust" in {m["quantity"] for m in warnings_of(result.stderr)}
-    assert (tmp_path / "run" / "record.zip").is_file()
+    assert (tmp_path / "run" / "bag" / "metadata.yaml").is_file()
 
 
 @pytest.mark.parametrize("period", ["20", "10"])

@@ -34,6 +34,7 @@ import numpy as np
 import pytest
 from ea_analysis.recording import load_recording
 from ea_analysis.scoring import score_recording
+from ea_bringup.derived_topics import RECORDED
 from ea_bringup.flight import fly
 from ea_flight.flight_config import flight_config
 from ea_ros.topics import TOPICS
@@ -184,8 +185,10 @@ def test_two_namespaced_graphs_in_one_domain_fly_without_cross_talk(flights: Fli
         other = next(o for o in VEHICLES if o != ns)
         bag = Path(str(flights.answers[ns]["recording"]))
         counts, event_nodes, loggers = _bag_contents(bag)
-        # only its own namespace's topics (besides rcl's global ones), each of the graph's topics
-        assert set(counts) - GLOBAL_TOPICS == {f"/{ns}/{t.name}" for t in TOPICS if not t.name.startswith("/")}
+        # only its own namespace's topics (besides rcl's global ones): each of the graph's topics and the
+        # recorder's derived ones (/tf, EA diagnostics, errors), all under the vehicle's namespace
+        expected = {f"/{ns}/{t.name}" for t in TOPICS if not t.name.startswith("/")} | {f"/{ns}/{d}" for d in RECORDED}
+        assert set(counts) - GLOBAL_TOPICS == expected
         steps = round(duration / 0.001)
         for topic in PER_STEP:
             assert counts[f"/{ns}/{topic}"] == steps, (ns, topic)

@@ -48,6 +48,14 @@ README_COMMANDS: dict[str, str | None] = {
     "./scripts/sweep.py --study paper-length":
         "./scripts/sweep.py --study paper-length --dry-run --out {tmp}/paper_length --page {tmp}/paper_length.md",
     "./scripts/study.py": "./scripts/study.py --dry-run --out {tmp}/indi --page {tmp}/indi.md",
+    "./scripts/study.py --study paradigms":
+        "./scripts/study.py --study paradigms --dry-run --out {tmp}/paradigms --page {tmp}/paradigms.md",
+    "./scripts/study.py --study paradigms --pages-only":
+        "./scripts/study.py --study paradigms --pages-only --runs-csv results/paradigms/runs.csv "
+        "--out {tmp}/pages/paradigms --page {tmp}/pages/paradigms.md",
+    "./scripts/run.py --preset hummingbird --mode ea --period 20 --cycles 1":  # bit-identical to the graph
+        "./scripts/run.py --preset hummingbird --mode ea --period 20 --duration 1 --backend core "
+        "--out {tmp}/hummingbird",
     # the pages-only rebuilds read the committed CSVs and write into {tmp} (a page given: the README is left alone);
     # the results page's rebuild is ea_analysis/test/test_analysis_pages_only.py's (the same code as paper-length's)
     "./scripts/sweep.py --pages-only": "./scripts/sweep.py --pages-only --help",
@@ -57,8 +65,12 @@ README_COMMANDS: dict[str, str | None] = {
     "./scripts/study.py --pages-only": "./scripts/study.py --pages-only --runs-csv results/indi/runs.csv "
                                        "--out {tmp}/pages/indi --page {tmp}/pages/indi.md",
     "./scripts/public_code.py": "./scripts/public_code.py --help",  # 140 s simulated: its page is committed
+    "./scripts/claims.py": "./scripts/claims.py --dry-run --out {tmp}/claims --page {tmp}/claims.md",
+    # its rebuild from the committed CSVs is test_analysis_claims.py's (the page and README block compared)
+    "./scripts/claims.py --pages-only": "./scripts/claims.py --pages-only --help",
     "./scripts/freq.py": "./scripts/freq.py --velocities 2 --presets paper_text --laws lqr --out {tmp}/freq",
     "./scripts/layout_table.py --check README.md": "./scripts/layout_table.py --check README.md",
+    "./scripts/record_to_bag.py RECORD.zip OUT_BAG": "./scripts/record_to_bag.py --help",  # see test_bringup_core_bag
     "./scripts/bench.py": "./scripts/bench.py --steps 200 --graph-repeats 0 --no-scoring --no-main-command",
     "./scripts/bench.py --rotorpy-python PATH --real-time-s 60 --markdown docs/speed.md":
         "./scripts/bench.py --steps 200 --graph-repeats 0 --no-scoring --no-main-command --markdown {tmp}/speed.md",

@@ -1,18 +1,24 @@
 """ea_foxglove (ea_bringup.foxglove_node): the graph's topics over the Foxglove WebSocket protocol.
 
 Real processes: the bridge runs as ``python -m ea_bringup.foxglove_node`` (LOCALHOST discovery,
-ROS_DOMAIN_IDs 160-161, ports 18760-18761 on 127.0.0.1 only); this test publishes nav_msgs/Odometry
-like the graph does (RELIABLE, KEEP_ALL) from its own rclpy context and reads the stream with a
+ROS_DOMAIN_IDs 70-72, ports 18760-18762 on 127.0.0.1 only); two tests publish nav_msgs/Odometry
+like the graph does (RELIABLE, KEEP_ALL) from their own rclpy context and read the stream with a
 ``websockets`` client speaking the protocol (JSON ``serverInfo``/``advertise``, a ``subscribe`` op,
-binary message data: opcode 0x01, uint32 subscription id, uint64 log time, payload, little-endian).
+binary message data: opcode 0x01, uint32 subscription id, uint64 log time, payload, little-endian);
+one flies a short graph (1.5 s, lockstep) next to the bridge and watches what docs/foxglove/layout.json
+shows: the derived /tf, /tf_static, /controller/ea_diagnostics, /flight/errors and /reference/path.
 
 The bridge reads a topic only while a client watches it: checked through the publishers'
 subscription counts.  Payloads are checked against rclpy's own deserializer *and* against mcap-ros2-support's decoder
 built from the advertised schema text alone (what the Foxglove app does); the schema's dependency
-list is checked against rclpy's type introspection.  The SDK (foxglove-sdk 0.30.3) negotiates the
-subprotocol ``foxglove.sdk.v1`` (the v1 protocol under its new name; it refuses
-``foxglove.websocket.v1`` with HTTP 400).  What the bridge costs a publisher is a benchmark, not a test:
-``bench_extra.foxglove_figures`` in scripts/bench_extra.py.
+list is checked against rclpy's type introspection.  Derived payloads (tf2_msgs has no rclpy class here)
+are decoded by rosbags and by mcap-ros2-support from the advertised schema, and compared with the graph
+messages they came from (the /odom pose, the DiagnosticArray values by key).  The layout itself is checked
+without the app: valid JSON, every topic it uses served by the bridge, every message path a field of the
+topic's type (rosbags' type store), every frame resolving to ``world`` through ea_ros.frames.  The SDK
+(foxglove-sdk 0.30.3) negotiates the subprotocol ``foxglove.sdk.v1`` (the v1 protocol under its new name; it
+refuses ``foxglove.websocket.v1`` with HTTP 400).  What the bridge costs a publisher is a benchmark, not a
+test: ``bench_extra.foxglove_figures`` in scripts/bench_extra.py.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 import signal
 import struct
 import subprocess
@@ -30,10 +37,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from ea_bag import message_definition
+from ea_bringup.derived_topics import DERIVED, EA_DIAGNOSTICS_FIELDS, FLIGHT_ERRORS_FIELDS
 from ea_bringup.foxglove_node import (
     GRAPH_TOPICS,
     cdr_stamp_ns,
@@ -43,14 +53,26 @@ from ea_bringup.foxglove_node import (
     message_class,
     parse_topic_entries,
 )
+from ea_bringup.graph import run_graph
+from ea_flight.flight_config import flight_config, with_duration
+from ea_ros.frames import FRAME_TREE, chain_to_root
+from ea_ros.topics import PARAMETER_EVENTS, TOPICS
 from mcap.records import Schema as McapSchema
 from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Nodetype
 from websockets.sync.client import ClientConnection, connect
 
 SUBPROTOCOL = "foxglove.sdk.v1"
+LAYOUT = Path(__file__).resolve().parents[4] / "docs" / "foxglove" / "layout.json"
+STORE = get_typestore(Stores.ROS2_JAZZY)
+#: What the bridge serves at the root namespace: the graph's table (ea_ros.topics) and the derived channels.
+SERVED = {**{t.name if t.name.startswith("/") else f"/{t.name}": t.type_name
+             for t in TOPICS if t is not PARAMETER_EVENTS}, **{f"/{d.name}": d.type_name for d in DERIVED}}
+FLIGHT_DOMAIN, FLIGHT_PORT, FLIGHT_S = 72, 18762, 1.5
 GRAPH_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 RATE_HZ = 200.0
@@ -61,7 +83,7 @@ STEP_NS = 5_000_000  # stamps of message i: i * 5 ms (sim time), as the graph st
 
 
 def _env(domain_id: int) -> dict[str, str]:
-    assert 160 <= domain_id <= 169
+    assert 70 <= domain_id <= 79
     return dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                 PYTHONUNBUFFERED="1")
 
@@ -260,6 +282,27 @@ def _msg_text(type_name: str) -> str:
     raise FileNotFoundError(type_name)
 
 
+_PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+               "int64", "uint64", "string", "wstring"}
+
+
+def _fields(msg_text: str, package: str) -> list[tuple[str, str]]:
+    """(type, name) of every field and constant of a ``.msg`` text of ``package``, message types qualified
+    (``Pose`` -> ``geometry_msgs/Pose``, ``Header`` -> ``std_msgs/Header``); comments, blank lines and defaults
+    dropped (a bag schema's definition, rosbags' like rosbag2's, leaves out comments and defaults)."""
+    out = []
+    for raw in msg_text.splitlines():
+        line = raw.split("#", 1)[0].replace("=", " = ").strip()
+        if not line:
+            continue
+        field_type, name = line.split()[:2]
+        base = field_type.split("[")[0].split("<")[0]
+        if "/" not in base and base not in _PRIMITIVES:
+            field_type = f"std_msgs/{field_type}" if base == "Header" else f"{package}/{field_type}"
+        out.append((field_type, name))
+    return out
+
+
 def _nested_types(cls: Any) -> set[str]:
     """Every message type a message class contains, by rclpy's introspection (independent of the bridge)."""
     out: set[str] = set()
@@ -280,12 +323,14 @@ def _check_odometry_schema(channel: dict[str, Any]) -> Any:
     assert channel["schemaName"] == "nav_msgs/msg/Odometry"
     assert channel["schemaEncoding"] == "ros2msg"
     schema: str = channel["schema"]
-    assert schema.startswith(_msg_text("nav_msgs/msg/Odometry"))
-    headers = {line[5:] for line in schema.splitlines() if line.startswith("MSG: ")}
-    assert headers == _nested_types(Odometry)
-    for dep in headers:
+    blocks = schema.split(f"{'=' * 80}\n")  # the type's fields, then "MSG: pkg/Type" + fields per dependency
+    assert _fields(blocks[0], "nav_msgs") == _fields(_msg_text("nav_msgs/msg/Odometry"), "nav_msgs")
+    headers = {block.splitlines()[0][5:]: block.split("\n", 1)[1] for block in blocks[1:]}
+    assert all(block.startswith("MSG: ") for block in blocks[1:])
+    assert set(headers) == _nested_types(Odometry)
+    for dep, text in headers.items():
         pkg, name = dep.split("/")
-        assert f"\n{'=' * 80}\nMSG: {dep}\n{_msg_text(f'{pkg}/msg/{name}')}" in schema
+        assert _fields(text, pkg) == _fields(_msg_text(f"{pkg}/msg/{name}"), pkg), dep
     decoder = DecoderFactory().decoder_for(
         "cdr", McapSchema(id=1, name=channel["schemaName"], encoding="ros2msg", data=schema.encode()))
     assert decoder is not None
@@ -364,11 +409,11 @@ def test_topic_entries() -> None:
 # --------------------------------------------------------------------------------------- real processes
 
 
-@pytest.mark.parametrize("ros", [160], indirect=True)
+@pytest.mark.parametrize("ros", [70], indirect=True)
 def test_streams_odometry_round_trip_and_stops_on_sigint(ros: Any, tmp_path: Path) -> None:
     topics = {"/sim/ground_truth": 0.0, "/odom": 0.25}
     pubs = {t: ros.create_publisher(Odometry, t, GRAPH_QOS) for t in topics}
-    bridge = Bridge(tmp_path, 160, 18760)
+    bridge = Bridge(tmp_path, 70, 18760)
     client = None
     try:
         client = FoxgloveClient(bridge.port)
@@ -410,12 +455,12 @@ def test_streams_odometry_round_trip_and_stops_on_sigint(ros: Any, tmp_path: Pat
         bridge.kill()
 
 
-@pytest.mark.parametrize("ros", [161], indirect=True)
+@pytest.mark.parametrize("ros", [71], indirect=True)
 def test_namespaced_bridge_survives_absent_and_vanishing_clients_and_stops_on_sigterm(
         ros: Any, tmp_path: Path) -> None:
     topic = "/uav1/sim/ground_truth"
     pubs = {topic: ros.create_publisher(Odometry, topic, GRAPH_QOS)}
-    bridge = Bridge(tmp_path, 161, 18761, "-r", "__ns:=/uav1")
+    bridge = Bridge(tmp_path, 71, 18761, "-r", "__ns:=/uav1")
     clients: list[FoxgloveClient] = []
     try:
         _publish_stream(pubs, {topic: 0.0}, 0, 400)  # 2 s without any client (the bridge starts meanwhile)
@@ -423,16 +468,17 @@ def test_namespaced_bridge_survives_absent_and_vanishing_clients_and_stops_on_si
 
         first = FoxgloveClient(bridge.port)
         clients.append(first)
-        expected = {t if t.startswith("/") else f"/uav1/{t}" for t in GRAPH_TOPICS}
+        expected = {t if t.startswith("/") else f"/uav1/{t}" for t in (*GRAPH_TOPICS, *(d.name for d in DERIVED))}
         first.await_channels(expected)
         assert set(first.channels) == expected
         decoder = _check_odometry_schema(first.channels[topic])
-        first.subscribe([topic])
+        first.subscribe([topic, "/uav1/tf_static"])  # latched: each subscriber gets the static transforms
         first.start()
         _wait_matched(list(pubs.values()), 1)
         sent = _publish_stream(pubs, {topic: 0.0}, 1000, 100)
         time.sleep(0.3)
         _check_stream(first, topic, sent[topic], decoder)
+        assert len(first.received("/uav1/tf_static")) == 1
         first.drop()  # gone without a goodbye
         _wait_matched(list(pubs.values()), 0)  # noticed: nobody watches, the bridge stopped reading
         _publish_stream(pubs, {topic: 0.0}, 2000, 100)
@@ -441,12 +487,15 @@ def test_namespaced_bridge_survives_absent_and_vanishing_clients_and_stops_on_si
         second = FoxgloveClient(bridge.port)
         clients.append(second)
         second.await_channels({topic})
-        second.subscribe([topic])
+        second.subscribe([topic, "/uav1/tf_static"])
         second.start()
         _wait_matched(list(pubs.values()), 1)
         sent = _publish_stream(pubs, {topic: 0.0}, 3000, 100)
         time.sleep(0.3)
         _check_stream(second, topic, sent[topic], decoder)
+        [(_, static)] = second.received("/uav1/tf_static")
+        [link] = STORE.deserialize_cdr(static, "tf2_msgs/msg/TFMessage").transforms
+        assert (link.header.frame_id, link.child_frame_id, link.transform.rotation.w) == ("world", "odom", 1.0)
         second.close()
 
         code = bridge.stop(signal.SIGTERM)
@@ -456,5 +505,215 @@ def test_namespaced_bridge_survives_absent_and_vanishing_clients_and_stops_on_si
         assert "WARN" not in log, log  # loopback: no exposure warning
     finally:
         for client in clients:
+            client.close()
+        bridge.kill()
+
+
+# ---------------------------------------------------------------------------------------------- the layout
+
+
+def _field_type(type_name: str, path: str) -> str:
+    """The ROS type of a message path's field (``.status[0].message`` of a DiagnosticArray: 'string'), walked
+    through rosbags' definitions; AssertionError naming the missing field."""
+    current: tuple[Any, Any] = (Nodetype.NAME, type_name)
+    for name, index in re.findall(r"\.(\w+)((?:\[\d+\])?)", path):
+        assert current[0] == Nodetype.NAME, f"{type_name}{path}: '{name}' of a non-message field"
+        fields = dict(STORE.fielddefs[current[1]][1])
+        assert name in fields, f"{type_name}{path}: no field '{name}' in {current[1]} (fields: {sorted(fields)})"
+        current = fields[name]
+        if current[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            assert index, f"{type_name}{path}: '{name}' is an array: index it"
+            current = current[1][0]
+    assert current[0] == Nodetype.BASE, f"{type_name}{path}: ends at a message, not a value"
+    return str(current[1][0])
+
+
+def _layout_uses() -> tuple[dict[str, list[tuple[str, str]]], set[str]]:
+    """({topic: [(message path, label)]}, frames) that docs/foxglove/layout.json refers to."""
+    layout = json.loads(LAYOUT.read_text())
+    topics: dict[str, list[tuple[str, str]]] = {}
+    frames: set[str] = set()
+    for panel_id, config in layout["configById"].items():
+        kind = panel_id.split("!")[0]
+        if kind == "3D":
+            frames.add(config["followTf"])
+            frames |= {key.removeprefix("frame:") for key in config["transforms"]}
+            frames |= {layer["frameId"] for layer in config["layers"].values() if "frameId" in layer}
+            for topic in config["topics"]:
+                topics.setdefault(topic, [])
+        else:
+            assert kind in ("Plot", "StateTransitions"), panel_id
+            for series in config["paths"]:
+                topic, dot, rest = series["value"].partition(".")
+                topics.setdefault(topic, []).append((dot + rest, series["label"]))
+    return topics, frames
+
+
+def test_layout_uses_only_served_topics_existing_fields_and_frames_that_resolve_to_world() -> None:
+    layout = json.loads(LAYOUT.read_text())
+    panels: list[str] = []
+
+    def leaves(node: Any) -> None:
+        if isinstance(node, str):
+            panels.append(node)
+        else:
+            assert node["direction"] in ("row", "column")
+            leaves(node["first"])
+            leaves(node["second"])
+
+    leaves(layout["layout"])
+    assert sorted(panels) == sorted(layout["configById"])  # every panel placed, none dangling
+    topics, frames = _layout_uses()
+    assert set(topics) <= set(SERVED), f"not served by the bridge: {sorted(set(topics) - set(SERVED))}"
+    assert {"/controller/ea_diagnostics", "/flight/errors", "/reference/path"} <= set(topics)  # /tf: always read
+    fields = {"/controller/ea_diagnostics": EA_DIAGNOSTICS_FIELDS, "/flight/errors": FLIGHT_ERRORS_FIELDS}
+    for topic, series in topics.items():
+        for path, label in series:
+            assert _field_type(SERVED[topic], path) in ("float64", "string"), (topic, path)
+            if topic in fields:  # data[i] is the field its label names
+                index = int(re.fullmatch(r"\.data\[(\d+)\]", path).group(1))  # type: ignore[union-attr]
+                assert fields[topic][index] in label, (topic, path, label)
+    plotted = {path for series in topics.values() for path, _ in series}
+    assert {".data[1]", ".data[16]"} <= plotted  # ‖Δ(η)‖ and 1 - det Σ̄
+    assert {"base_link", "base_link_truth", "reference", "world"} <= frames
+    for frame in frames:
+        assert chain_to_root(frame)[-1] == "world", frame
+    config = layout["configById"]["3D!flight"]
+    assert config["followTf"] == "world"
+    assert config["topics"]["/reference/path"]["visible"] is True
+
+
+# ------------------------------------------------------------------------------------ a graph flight, watched
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far [s]."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _decode(client: FoxgloveClient, topic: str) -> list[tuple[int, Any, Any]]:
+    """(log time, rosbags message, mcap-ros2 message from the advertised schema) of every frame on ``topic``."""
+    channel = client.channels[topic]
+    assert (channel["encoding"], channel["schemaEncoding"], channel["schemaName"]) == ("cdr", "ros2msg", SERVED[topic])
+    assert channel["schema"] == STORE.generate_msgdef(SERVED[topic], ros_version=2)[0]  # rosbags' definition
+    decoder = DecoderFactory().decoder_for(
+        "cdr", McapSchema(id=1, name=SERVED[topic], encoding="ros2msg", data=channel["schema"].encode()))
+    assert decoder is not None
+    return [(t, STORE.deserialize_cdr(data, SERVED[topic]), decoder(data)) for t, data in client.received(topic)]
+
+
+def _ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def test_graph_flight_serves_the_derived_channels_the_layout_shows(tmp_path: Path) -> None:
+    """A 1.5 s lockstep flight with the bridge next to it: the client watches every topic of the layout (and
+    /odom) once the graph steps; /tf and /tf_static arrive and resolve to world, base_link is the /odom pose it
+    came from, controller/ea_diagnostics is the DiagnosticArray as numbers, flight/errors the /tf differences."""
+    layout_topics, layout_frames = _layout_uses()
+    watch = sorted({*layout_topics, "/tf", "/tf_static", "/odom"})  # a 3D panel always reads /tf, /tf_static
+    bridge = Bridge(tmp_path, FLIGHT_DOMAIN, FLIGHT_PORT)
+    client = None
+    watched: dict[str, float] = {}
+    try:
+        client = FoxgloveClient(FLIGHT_PORT)
+        client.await_channels(set(SERVED))
+        client.start()
+
+        def progress(state: Any) -> None:  # watch once the graph steps (a reader may not join its start gate)
+            if state.step > 0 and not watched:
+                watched["cpu_s"] = _cpu_s(bridge.proc.pid)
+                client.subscribe(watch)
+
+        run_graph(with_duration(flight_config("paper_text"), FLIGHT_S), tmp_path / "run", FLIGHT_DOMAIN,
+                  progress=progress)
+        assert watched, "the flight ended before the sim reported a step"
+        time.sleep(0.3)
+        cpu_s = _cpu_s(bridge.proc.pid) - watched["cpu_s"]
+        client.close()
+        code = bridge.stop(signal.SIGINT)
+        log = bridge.log()
+        assert code == 0 and "Traceback" not in log and "ERROR" not in log, log
+        for topic in watch:
+            assert client.received(topic), f"nothing received on {topic} (layout topic)"
+
+        links: dict[str, str] = {}  # child -> parent, from what arrived
+        [(_, static, static_app)] = _decode(client, "/tf_static")[:1]
+        for t, t_app in zip(static.transforms, static_app.transforms, strict=True):
+            assert (t.header.frame_id, t.child_frame_id) == (t_app.header.frame_id, t_app.child_frame_id)
+            assert (t.transform.rotation.w, t.transform.translation.x) == (1.0, 0.0)
+            links[t.child_frame_id] = t.header.frame_id
+        poses: dict[tuple[str, int], list[float]] = {}  # (child, stamp) -> pose
+        for log_time, msg, app in _decode(client, "/tf"):
+            [t] = msg.transforms
+            assert app.transforms[0].child_frame_id == t.child_frame_id
+            assert app.transforms[0].transform.translation.x == t.transform.translation.x
+            assert log_time == _ns(t.header.stamp)
+            links[t.child_frame_id] = t.header.frame_id
+            tr, rot = t.transform.translation, t.transform.rotation
+            poses[(t.child_frame_id, _ns(t.header.stamp))] = [tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w]
+        assert links == {link.child: link.parent for link in FRAME_TREE}
+        for frame in layout_frames:  # every frame the layout uses resolves to world through what arrived
+            chain = [frame]
+            while chain[-1] in links:
+                chain.append(links[chain[-1]])
+            assert chain[-1] == "world", chain
+
+        matched = 0
+        for _, data in client.received("/odom"):  # base_link is exactly the pose of the /odom it came from
+            odom = deserialize_message(data, Odometry)
+            pose = poses.get(("base_link", _ns(odom.header.stamp)))
+            if pose is not None:
+                p, q = odom.pose.pose.position, odom.pose.pose.orientation
+                assert pose == [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+                matched += 1
+        assert matched >= 100, f"only {matched} /odom messages had their /tf"
+
+        diagnostics = {t: deserialize_message(data, DiagnosticArray) for t, data in
+                       client.received("/controller/diagnostics")}
+        compared = 0
+        for log_time, msg, app in _decode(client, "/controller/ea_diagnostics"):
+            assert msg.layout.dim[0].label == app.layout.dim[0].label == ",".join(EA_DIAGNOSTICS_FIELDS)
+            assert list(app.data) == list(msg.data)
+            source = diagnostics.get(log_time)
+            if source is None:
+                continue
+            values = {kv.key: kv.value for kv in source.status[0].values}
+            row = dict(zip(EA_DIAGNOSTICS_FIELDS, msg.data, strict=True))
+            for field, value in row.items():
+                if field == "ea":
+                    assert value == float(values["mode"] == "ea")
+                elif field == "one_minus_det_corr":
+                    np.testing.assert_equal(value, 1.0 - float(values["det_corr"]))
+                elif values[field] in ("true", "false"):
+                    assert value == float(values[field] == "true"), field
+                else:
+                    np.testing.assert_equal(value, float(values[field]), err_msg=field)
+            compared += 1
+        assert compared >= 100, f"only {compared} ea_diagnostics had their DiagnosticArray"
+
+        checked = 0
+        for log_time, msg, _app in _decode(client, "/flight/errors"):
+            row = dict(zip(msg.layout.dim[0].label.split(","), msg.data, strict=True))
+            truth, reference, estimate = (poses.get((f, log_time)) for f in ("base_link_truth", "reference",
+                                                                             "base_link"))
+            if truth is None or reference is None or estimate is None:
+                continue
+            for axis, i in (("x", 0), ("y", 1), ("z", 2)):
+                assert row[f"tracking_{axis}"] == reference[i] - truth[i]
+                assert row[f"estimation_{axis}"] == estimate[i] - truth[i]
+            checked += 1
+        assert checked >= 50, f"only {checked} flight/errors had all three transforms"
+
+        [(_, path, _app)] = _decode(client, "/reference/path")[-1:]
+        assert path.header.frame_id == "world" and len(path.poses) >= 10
+        stamps = [_ns(p.header.stamp) for p in path.poses]
+        assert stamps == sorted(stamps) and all(b - a >= 50_000_000 for a, b in itertools.pairwise(stamps))
+        sources = len(poses) + len(diagnostics)  # one /tf per odom, truth or reference message read
+        print(f"\nbridge CPU while watched: {cpu_s:.2f} s for {sources} source messages ({len(poses)} /tf, "
+              f"{len(diagnostics)} diagnostics; /odom forwarded too): {1e6 * cpu_s / max(sources, 1):.0f} µs each")
+    finally:
+        if client is not None:
             client.close()
         bridge.kill()

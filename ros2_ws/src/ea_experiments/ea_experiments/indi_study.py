@@ -3,7 +3,8 @@
 :func:`plan_jobs` lists the flights of the cells (``ea_experiments.sweep.Job``, run resumably by
 ``ea_experiments.sweep_runner``), :func:`run_study` is the whole study for ``scripts/study.py``: it prints
 the flight count and an ETA (:func:`expected_wall_s`, from the flights already timed when there are any),
-flies what is missing, writes ``runs.csv`` and hands the rows to
+keeps the committed ``runs.csv`` rows of flights whose recordings are absent (:func:`committed_rows`; not with
+``rescore``), flies what is missing, writes ``runs.csv`` and hands the rows to
 :func:`ea_analysis.indi_page.write_study_outputs` (cells.csv, vs_model.csv, summary.json, figures, the page,
 the README block). The ``--pages-only`` rebuild is ``ea_analysis.indi_page.rebuild_pages`` alone: it flies
 nothing and imports nothing that flies. ROS-free (the flights run the ROS-free loop).
@@ -23,7 +24,7 @@ from ea_analysis.indi_cells import MODES, Cell, default_cells
 from ea_analysis.indi_page import IndiPageOptions, write_study_outputs
 from ea_analysis.prose import check_block
 from ea_analysis.rebuild import Printer
-from ea_analysis.run_rows import RunRow, write_csv
+from ea_analysis.run_rows import RunRow, read_runs_csv, write_csv
 from ea_flight.flight_config import flight_config
 
 from ea_experiments.sweep import Job, plan
@@ -68,6 +69,20 @@ def completed(jobs: Sequence[Job], out: Path) -> list[RunRow]:
             if math.isclose(row.get("planned_duration_s", -1.0), job.duration_s, rel_tol=1e-9, abs_tol=1e-6):
                 rows.append(row)
     return rows
+
+
+def committed_rows(jobs: Sequence[Job], out: Path) -> dict[str, RunRow]:
+    """Rows of ``out/runs.csv`` (the committed per-run CSV) for the jobs whose run directory holds no score: the
+    recordings are not committed, so on a fresh clone these rows are what is known of those flights. Each row
+    names the git revision it was flown at; the page lists the revisions."""
+    runs_csv = out / "runs.csv"
+    if not runs_csv.is_file():
+        return {}
+    planned = {job.name: job for job in jobs if not (out / "runs" / job.name / "score.json").is_file()}
+    return {str(row["name"]): row for row in read_runs_csv(runs_csv)
+            if (job := planned.get(str(row["name"]))) is not None
+            and math.isclose(float(row.get("planned_duration_s", -1.0)), job.duration_s, rel_tol=1e-9,
+                             abs_tol=1e-6)}
 
 
 def measured_steps_per_s(rows: Sequence[RunRow]) -> float | None:
@@ -117,14 +132,17 @@ def run_study(options: StudyOptions, command: str, say: Printer = print) -> int:
         raise ValueError(f"seeds = {options.seeds}: paired intervals need at least 2 seeds")
     jobs = options.jobs()
     where = f"Dask scheduler {options.scheduler}" if options.scheduler else f"{options.workers} local worker(s)"
+    kept = {} if options.rescore else committed_rows(jobs, options.out)
+    jobs = [job for job in jobs if job.name not in kept]
     done = completed(jobs, options.out)
     measured = measured_steps_per_s(done)
     rate = measured or ASSUMED_STEPS_PER_S
     done_names = {r["name"] for r in done}
     todo = [j for j in jobs if j.name not in done_names]
     eta = expected_wall_s(todo, 1 if options.scheduler else options.workers, rate)
-    say(f"study: {len(options.cells)} cells, {len(jobs)} flights ({len(done)} already complete), "
-        f"{sum(j.duration_s for j in jobs):.0f} s simulated, {where}; ETA {eta:.0f} s ({eta / 60:.1f} min) at "
+    say(f"study: {len(options.cells)} cells, {len(jobs) + len(kept)} flights ({len(done)} already complete"
+        + (f", {len(kept)} kept from {options.out / 'runs.csv'} without recordings" if kept else "") + "), "
+        f"{sum(j.duration_s for j in jobs):.0f} s to simulate, {where}; ETA {eta:.0f} s ({eta / 60:.1f} min) at "
         f"{rate:.0f} steps/s per worker ({'measured on the complete runs' if measured else 'assumed'}) + "
         f"{OVERHEAD_PER_FLIGHT_S:g} s per flight" + (", one worker's worth (cluster size unknown)"
                                                     if options.scheduler else ""))
@@ -138,7 +156,7 @@ def run_study(options: StudyOptions, command: str, say: Printer = print) -> int:
         remaining = f"{eta_s:.0f} s" if math.isfinite(eta_s) else "?"
         say(f"{count}/{total} flights, {time.monotonic() - start:.0f} s elapsed, {remaining} to go: {job.name}")
 
-    rows = execute(jobs, options.out, runner_for(options), "core", options.rescore, progress)
+    rows = [*execute(jobs, options.out, runner_for(options), "core", options.rescore, progress), *kept.values()]
     rows.sort(key=lambda r: r["name"])
     wall_s = time.monotonic() - start
     write_csv(rows, options.out / "runs.csv")

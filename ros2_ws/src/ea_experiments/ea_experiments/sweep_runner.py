@@ -1,8 +1,9 @@
 """Running a sweep's jobs: resumable, on local worker processes or on a Dask distributed cluster.
 
 Each job flies through ``ea_bringup.flight.fly`` (the ROS-free loop by default, the node graph with
-``backend="graph"``), is scored, and leaves ``runs/<job name>/`` with its recording (record.zip or
-bag/), params.yaml and ``score.json``. A job is complete when its ``score.json`` exists for the
+``backend="graph"``), is scored, and leaves ``runs/<job name>/`` with its recording (core: the compact
+record.zip, which ``scripts/record_to_bag.py`` turns into the flight's bag; graph: bag/), params.yaml and
+``score.json``. A job is complete when its ``score.json`` exists for the
 planned duration; an incomplete directory (crash, Ctrl-C) is deleted and flown again, so re-running
 a sweep resumes it. ``rescore=True`` scores every complete run again from its recording (after a
 scoring change) and flies only what is missing.
@@ -33,6 +34,7 @@ from ea_analysis.scoring import RECORDING_SPECIFIC_FIELDS, score_recording
 from ea_analysis.sweep_tables import GraphCheck
 from ea_bringup.flight import fly
 from ea_flight.flight_config import flight_config
+from ea_flight.record import Backend, RecordFormat
 
 from ea_experiments.sweep import Job
 
@@ -61,7 +63,11 @@ def run_job(job: Job, out_root: str | Path, backend: str = "core", domain_id: in
         shutil.rmtree(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     config = flight_config(job.preset, job.parameters())
-    result = fly(config, job.duration_s, backend, run_dir, domain_id=domain_id)
+    # core jobs keep the compact record (record.zip): per 20 s flight 11.6 instead of 25.1 MB and 1.25 s less than
+    # its bag (2.27 vs 3.52 s), scored in 0.17 instead of 0.71 s (bench.py --only recording); the bag of any job:
+    # ./scripts/record_to_bag.py runs/JOB/record.zip runs/JOB/bag
+    record_format = RecordFormat.ZIP if backend == Backend.CORE else RecordFormat.BAG
+    result = fly(config, job.duration_s, backend, run_dir, domain_id=domain_id, record_format=record_format)
     # the score's columns, then the job's (they name the flight), then the wall time of this flight
     row: RunRow = {**score_recording(run_dir), **job.row(), "wall_s": round(result.wall_s, 3)}
     done.write_text(json.dumps(row, indent=1, allow_nan=False))

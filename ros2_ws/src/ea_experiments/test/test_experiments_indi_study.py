@@ -50,7 +50,7 @@ def tiny_cells() -> tuple[Cell, ...]:
             return False
         if cell.preset == "paper_code":
             return cell.perturbation.name == "matched"
-        names = ("matched", "mass_x1.2", "force_bx0.5N")
+        names = ("matched", "mass_x1.2", "force_bx0.5N", "force_bx0.5N_dstates")
         return (cell.source in ("model", "sensor") and cell.perturbation.name in names
                 and (cell.state_source == "estimate" or cell.perturbation.kind == "disturbance"))
 
@@ -101,13 +101,14 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[StudyOptio
 
 
 def test_plan_of_the_default_study_follows_the_issue() -> None:
-    """3 sources × (matched, 8 mismatches, force, torque) + 3 × (matched, force, torque) on truth at T = 20 s;
-    matched and mass ±20 % at T = 10 s (3 sources) and on paper_code at 20 s and 10 s (no sensor: 2 sources)."""
+    """3 sources × (matched, 8 mismatches, force, torque, force and torque with disturbance states) + 3 × (matched,
+    force, torque) on truth at T = 20 s; matched and mass ±20 % at T = 10 s (3 sources) and on paper_code at 20 s
+    and 10 s (no sensor: 2 sources)."""
     env = dict(os.environ, EA_BOOTSTRAPPED="1")
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "study.py"), "--dry-run", "--seeds", "2"],
                           capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
-    cells = 3 * 11 + 3 * 3 + 3 * 3 + 2 * 3 * 2
+    cells = 3 * 13 + 3 * 3 + 3 * 3 + 2 * 3 * 2
     assert f"study: {cells} cells, {cells * 2 * 2} flights" in done.stdout and "ETA" in done.stdout
     assert os.access(ROOT / "scripts" / "study.py", os.X_OK)
 
@@ -222,3 +223,42 @@ def test_second_run_resumes_without_flying(study: tuple[StudyOptions, str]) -> N
     assert run_study(options, COMMAND, printed.append) == 0
     assert f"({len(stamps)} already complete)" in printed[0]
     assert {p: p.stat().st_mtime_ns for p in options.out.rglob("score.json")} == stamps
+
+
+def test_disturbance_state_cells_are_summarized_against_the_matched_cell(study: tuple[StudyOptions, str]) -> None:
+    options, _ = study
+    text = section(options.page.read_text(), "### The EKF with disturbance states")
+    cells = {(r["source"], r["perturbation"]): r for r in read_csv(options.out / "cells.csv")
+             if r["state_source"] == "estimate" and r["preset"] == "paper_text"}
+    for source in ("model", "sensor"):
+        line = next(line for line in text.splitlines() if line.startswith(f"* `paper_text T=20 force_bx0.5N_dstates "
+                                                                         f"estimate`, {source}: "))
+        ours, matched = cells[(source, "force_bx0.5N_dstates")], cells[(source, "matched")]
+        ratios = [float(ours[f"{mode}_est_pos_rmse_m_mean"]) / float(matched[f"{mode}_est_pos_rmse_m_mean"])
+                  for mode in ("baseline", "ea")]
+        found = re.search(r"est\. pos (\S+)–(\S+)× the matched cell's over the modes \(target ≤ 1\.2×: (met|missed)\)",
+                          line)
+        assert found, line
+        assert close_to_printed(found[1], min(ratios)) and close_to_printed(found[2], max(ratios))
+        assert found[3] == ("met" if max(ratios) <= 1.2 else "missed")
+        assert ("trk. total" in line) == (source != "model")
+
+
+def test_a_fresh_clone_keeps_the_committed_rows_without_flying(study: tuple[StudyOptions, str],
+                                                               tmp_path: Path) -> None:
+    """Without the (uncommitted) recordings, the rows of runs.csv stand for their flights: nothing is flown and the
+    CSVs come out the same; only the flights runs.csv lacks are flown."""
+    options, _ = study
+    clone = StudyOptions(out=tmp_path / "results", page=tmp_path / "docs" / "indi.md", seeds=2,
+                         cycles=options.cycles, cells=options.cells, workers=2)
+    clone.out.mkdir(parents=True)
+    rows = (options.out / "runs.csv").read_text().splitlines()
+    dropped = rows.pop(1)  # one flight missing from the committed CSV: the only one flown
+    (clone.out / "runs.csv").write_text("\n".join(rows) + "\n")
+    printed: list[str] = []
+    assert run_study(clone, COMMAND, printed.append) == 0
+    assert f"{len(rows) - 1} kept from" in printed[0] and "(0 already complete" in printed[0]
+    flown = [str(p.parent.relative_to(clone.out / "runs")) for p in clone.out.rglob("score.json")]
+    assert flown == [next(csv.DictReader([rows[0], dropped]))["name"]]
+    for name in ("cells.csv", "vs_model.csv"):
+        assert (clone.out / name).read_text() == (options.out / name).read_text(), name

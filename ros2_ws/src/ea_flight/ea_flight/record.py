@@ -3,9 +3,11 @@
 Row i holds the flight at its i-th control instant, step k_i (t = k_i dt): the true state, the
 estimate exactly as /odom carries it (x̂ with the pose and twist covariances), the setpoint as
 /reference carries it, the command /cmd(t_k), the wrench the rotors deliver at t_k
-(/sim/applied_wrench) and the controller's diagnostics. A core run saves it as ``record.zip``
-(a documented columnar file, see :meth:`FlightRecord.save`); a graph run's bag yields the same
-record (``ea_analysis.recording``), so every analysis tool reads both kinds.
+(/sim/applied_wrench) and the controller's diagnostics. A core run records the same rosbag2 bag as a graph
+run (``ea_bringup.flight``, :attr:`RecordFormat.BAG`, the default) or, for sweeps, only this record as
+``record.zip`` (:attr:`RecordFormat.ZIP`: a documented columnar file, see :meth:`FlightRecord.save`, readable
+by this project only; ``scripts/record_to_bag.py`` turns it into the bag). A bag yields the same record
+(``ea_analysis.recording``), so every analysis tool reads both kinds.
 """
 
 from __future__ import annotations
@@ -30,6 +32,13 @@ class Backend(StrEnum):
 
     GRAPH = "graph"
     CORE = "core"
+
+
+class RecordFormat(StrEnum):
+    """What a saved core flight writes: the rosbag2 MCAP bag every outside tool opens, or the compact record."""
+
+    BAG = "bag"  # <run>/bag: the graph's topics, schemas and metadata (ea_bringup.flight.record_to_bag)
+    ZIP = "zip"  # <run>/record.zip: the per-control-step arrays only (FlightRecord.save); sweeps
 
 
 RECORD_FILE = "record.zip"

@@ -18,7 +18,8 @@ What is checked, precisely:
    ``_into``, nor the model functions a step is made of (``propagate``, ``saturate_wrench``,
    ``retract``, ``error_state_jacobians``, ...).
 2. Components are built only by their own node, and whole: ``Simulator(`` only in ``ea_sim``'s
-   node, ``Estimator(`` in ``ea_estimator``'s, ``Controller(`` in ``ea_controller``'s,
+   node, ``Estimator(`` / ``make_estimator(`` in ``ea_estimator``'s, ``Controller(`` / ``make_controller(`` in
+   ``ea_controller``'s,
    ``SetpointTable(``/``make_reference(`` in ``ea_reference``'s; no node builds a ``Plant(``,
    ``SensorSuite(``, ``NormalBlocks(`` or ``stream(``.
 3. The one-step methods (Simulator ``sense/advance/stop_reason``, Estimator ``predict/fuse/
@@ -56,7 +57,10 @@ OWNER_NODE = {  # component class -> (node file name, one-step methods)
     "Controller": ("controller_node.py", {"step", "observe"}),
     "SetpointTable": ("reference_node.py", {"at"}),
 }
-EXTRA_CONSTRUCTORS = {"make_reference": "reference_node.py"}
+EXTRA_CONSTRUCTORS = {"make_reference": "reference_node.py", "make_estimator": "estimator_node.py",
+                      "make_controller": "controller_node.py"}
+#: Factories that build a component of the kind (estimator.kind, controller.law): the class they return.
+FACTORIES = {"make_estimator": "Estimator", "make_controller": "Controller"}
 FORBIDDEN_CONSTRUCTORS = {"Plant", "SensorSuite", "NormalBlocks", "stream"}
 FORBIDDEN_MODULES = {"ea_sim.plant", "ea_sim.sensors", "ea_model.randomness"}
 STEP_FUNCTIONS = {
@@ -111,8 +115,9 @@ def parse(path: Path) -> NodeSource:
         elif isinstance(node, ast.Assign) and len(node.targets) == 1:
             target, value = node.targets[0], node.value
             attribute = self_attribute(target)
-            if attribute and isinstance(value, ast.Call) and call_name(value) in OWNER_NODE:
-                source.components[attribute] = str(call_name(value))
+            name = call_name(value) if isinstance(value, ast.Call) else None
+            if attribute and name is not None and (name in OWNER_NODE or name in FACTORIES):
+                source.components[attribute] = FACTORIES.get(name, name)
     for node in ast.walk(tree):  # aliases need the component attributes first
         if not (isinstance(node, ast.Assign) and len(node.targets) == 1):
             continue
