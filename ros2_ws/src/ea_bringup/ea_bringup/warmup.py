@@ -69,7 +69,7 @@ def ensure_warm(quiet: bool = False) -> None:
     if kernels_warm():
         return
     if not quiet:
-        print("compiling the numba kernels (once per source change, about a minute) ...", file=sys.stderr,
+        print("compiling the numba kernels (once per source change: 1-3 minutes on 2 cores) ...", file=sys.stderr,
               flush=True)
     subprocess.run([sys.executable, "-m", "ea_bringup.warmup"], check=True)
 

@@ -14,8 +14,6 @@ arrays handed in preallocated (``work``: (WORK_LAYERS, 18, 18)).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from ea_model.dynamics import specific_force_into
 from ea_model.integrator import propagate_into
@@ -28,7 +26,6 @@ from ea_model.state import retract_into
 
 from ea_estimator.ekf_kernels import (
     ACCEL,
-    ACCEPTED,
     ATTITUDE,
     BLOCK_ATTITUDE,
     BLOCK_POSITION,
@@ -37,10 +34,9 @@ from ea_estimator.ekf_kernels import (
     GYRO,
     MIN_VARIANCE,
     POSITION,
-    REJECTED,
     VELOCITY,
-    _solve3,
     accel_measurement_into,
+    gated_innovation_into,
     transition_matrix_into,
 )
 
@@ -204,45 +200,10 @@ def update_augmented_kernel(
     n = AUGMENTED_DIM
     variance = max(variance, MIN_VARIANCE)
     pht = work[0, :, 0:3]  # P Hᵀ (18x3)
-    if block >= 0:
-        for i in range(n):
-            for j in range(3):
-                pht[i, j] = covariance[i, block + j]
-    else:
-        for i in range(n):
-            for j in range(3):
-                total = 0.0
-                for m in range(n):
-                    total += covariance[i, m] * jac_h[j, m]
-                pht[i, j] = total
-    s = np.empty((3, 3))
-    if block >= 0:
-        for i in range(3):
-            for j in range(3):
-                s[i, j] = pht[block + i, j]
-    else:
-        for i in range(3):
-            for j in range(3):
-                total = 0.0
-                for m in range(n):
-                    total += jac_h[i, m] * pht[m, j]
-                s[i, j] = total
-    for i in range(3):
-        s[i, i] += variance
-    rhs = np.empty((3, n + 1))
-    for i in range(3):
-        for j in range(n):
-            rhs[i, j] = pht[j, i]
-        rhs[i, n] = residual[i]
     solved = np.empty((3, n + 1))
-    nis = math.nan
-    if _solve3(s, rhs, solved):
-        nis = residual[0] * solved[0, n] + residual[1] * solved[1, n] + residual[2] * solved[2, n]
-    last_nis[sensor] = nis
-    if not nis <= gate:  # also rejects NaN innovations
-        stats[sensor, REJECTED] += 1
+    if not gated_innovation_into(covariance, residual, variance, block, jac_h, gate, sensor, stats, last_nis, pht,
+                                 solved):
         return False
-    stats[sensor, ACCEPTED] += 1
     gain = work[0, :, 3:6]  # K = P Hᵀ S⁻¹ (S symmetric)
     delta = work[0, :, 6]  # K ỹ
     for i in range(n):

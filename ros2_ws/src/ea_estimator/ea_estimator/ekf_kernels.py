@@ -146,6 +146,60 @@ def _solve3(s: np.ndarray, rhs: np.ndarray, out: np.ndarray) -> bool:
 
 
 @kernel
+def gated_innovation_into(
+    covariance: np.ndarray, residual: np.ndarray, variance: float, block: int, jac_h: np.ndarray, gate: float,
+    sensor: int, stats: np.ndarray, last_nis: np.ndarray, pht: np.ndarray, solved: np.ndarray,
+) -> bool:
+    """The gate of a 3-dim update, shared by every error-state size n = len(P): P Hᵀ into ``pht`` (n x 3), one
+    solve of S = H P Hᵀ + σ² I for [S⁻¹ (P Hᵀ)ᵀ | S⁻¹ ỹ] into ``solved`` (3 x n+1), NIS = ỹᵀ S⁻¹ ỹ into
+    ``last_nis[sensor]`` and the accepted/rejected count; True if NIS ≤ ``gate`` (NaN is rejected).
+
+    H is the selector of the error block starting at ``block`` or, with ``block`` < 0, the dense 3 x n ``jac_h``;
+    ``variance`` is σ² after the :data:`MIN_VARIANCE` floor.
+    """
+    n = covariance.shape[0]
+    if block >= 0:
+        for i in range(n):
+            for j in range(3):
+                pht[i, j] = covariance[i, block + j]
+    else:
+        for i in range(n):
+            for j in range(3):
+                total = 0.0
+                for m in range(n):
+                    total += covariance[i, m] * jac_h[j, m]
+                pht[i, j] = total
+    s = np.empty((3, 3))
+    if block >= 0:
+        for i in range(3):
+            for j in range(3):
+                s[i, j] = pht[block + i, j]
+    else:
+        for i in range(3):
+            for j in range(3):
+                total = 0.0
+                for m in range(n):
+                    total += jac_h[i, m] * pht[m, j]
+                s[i, j] = total
+    for i in range(3):
+        s[i, i] += variance
+    rhs = np.empty((3, n + 1))
+    for i in range(3):
+        for j in range(n):
+            rhs[i, j] = pht[j, i]
+        rhs[i, n] = residual[i]
+    nis = math.nan
+    if _solve3(s, rhs, solved):
+        nis = residual[0] * solved[0, n] + residual[1] * solved[1, n] + residual[2] * solved[2, n]
+    last_nis[sensor] = nis
+    if not nis <= gate:  # also rejects NaN innovations
+        stats[sensor, REJECTED] += 1
+        return False
+    stats[sensor, ACCEPTED] += 1
+    return True
+
+
+@kernel
 def update_kernel(
     x: np.ndarray, covariance: np.ndarray, residual: np.ndarray, variance: float, block: int, jac_h: np.ndarray,
     gate: float, sensor: int, stats: np.ndarray, last_nis: np.ndarray, work: np.ndarray,
@@ -160,45 +214,10 @@ def update_kernel(
     """
     variance = max(variance, MIN_VARIANCE)
     pht = np.empty((N, 3))
-    if block >= 0:
-        for i in range(N):
-            for j in range(3):
-                pht[i, j] = covariance[i, block + j]
-    else:
-        for i in range(N):
-            for j in range(3):
-                total = 0.0
-                for m in range(N):
-                    total += covariance[i, m] * jac_h[j, m]
-                pht[i, j] = total
-    s = np.empty((3, 3))
-    if block >= 0:
-        for i in range(3):
-            for j in range(3):
-                s[i, j] = pht[block + i, j]
-    else:
-        for i in range(3):
-            for j in range(3):
-                total = 0.0
-                for m in range(N):
-                    total += jac_h[i, m] * pht[m, j]
-                s[i, j] = total
-    for i in range(3):
-        s[i, i] += variance
-    rhs = np.empty((3, N + 1))
-    for i in range(3):
-        for j in range(N):
-            rhs[i, j] = pht[j, i]
-        rhs[i, N] = residual[i]
     solved = np.empty((3, N + 1))
-    nis = math.nan
-    if _solve3(s, rhs, solved):
-        nis = residual[0] * solved[0, N] + residual[1] * solved[1, N] + residual[2] * solved[2, N]
-    last_nis[sensor] = nis
-    if not nis <= gate:  # also rejects NaN innovations
-        stats[sensor, REJECTED] += 1
+    if not gated_innovation_into(covariance, residual, variance, block, jac_h, gate, sensor, stats, last_nis, pht,
+                                 solved):
         return False
-    stats[sensor, ACCEPTED] += 1
     gain = np.empty((N, 3))  # K = P Hᵀ S⁻¹ (S symmetric)
     for i in range(N):
         for j in range(3):
