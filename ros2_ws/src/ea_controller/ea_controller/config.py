@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
+from typing import Protocol
 
 import numpy as np
 from ea_model.config import Sections, section, spec
@@ -86,6 +87,29 @@ class LqrConfig:
     )
 
 
+class CascadeGains(Protocol):
+    """The gains a cascade law (flatness, geometric) packs for its kernel, in one layout (control_kernels.G_*)."""
+
+    @property
+    def position_gain(self) -> tuple[float, ...]: ...
+    @property
+    def velocity_gain(self) -> tuple[float, ...]: ...
+    @property
+    def attitude_gain(self) -> tuple[float, ...]: ...
+    @property
+    def rate_gain(self) -> tuple[float, ...]: ...
+    @property
+    def max_thrust_fraction(self) -> float: ...
+
+
+def packed_cascade_gains(gains: CascadeGains) -> np.ndarray:
+    """K_p, K_v, K_R, K_Ω (3 each), max_thrust_fraction as one read-only vector."""
+    out = np.array([*gains.position_gain, *gains.velocity_gain, *gains.attitude_gain, *gains.rate_gain,
+                    gains.max_thrust_fraction], dtype=float)
+    out.setflags(write=False)
+    return out
+
+
 @dataclass(frozen=True)
 class FlatnessConfig:
     """Gains of the flatness (output-tracking) virtual input, per axis (eq:error_dot_y).
@@ -127,10 +151,7 @@ class FlatnessConfig:
     @cached_property
     def packed(self) -> np.ndarray:
         """The gains as the kernels read them: K_p, K_v, K_R, K_omega (3 each), max_thrust_fraction."""
-        out = np.array([*self.position_gain, *self.velocity_gain, *self.attitude_gain, *self.rate_gain,
-                        self.max_thrust_fraction], dtype=float)
-        out.setflags(write=False)
-        return out
+        return packed_cascade_gains(self)
 
 
 @dataclass(frozen=True)
@@ -183,10 +204,7 @@ class GeometricConfig:
     @cached_property
     def packed(self) -> np.ndarray:
         """The gains as the kernels read them: K_p, K_v, K_R, K_Ω (3 each), max_thrust_fraction."""
-        out = np.array([*self.position_gain, *self.velocity_gain, *self.attitude_gain, *self.rate_gain,
-                        self.max_thrust_fraction], dtype=float)
-        out.setflags(write=False)
-        return out
+        return packed_cascade_gains(self)
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,16 @@ from ea_model.integrator import actuator_step_into
 from ea_model.jit import kernel
 from ea_model.mixer import is_saturated_kernel, saturate_wrench_into
 from ea_model.params import P_GRAVITY, P_INERTIA, P_MASS, P_MAX_ROTOR_THRUST
+from ea_model.rotations import quat_components_to_rotmat_into
 from ea_model.state import state_from_odometry_into
 
 from ea_controller.control_kernels import (
+    G_ATTITUDE,
+    G_MAX_THRUST_FRACTION,
+    G_POSITION,
+    G_RATE,
+    G_VELOCITY,
+    GAINS_SIZE,
     OK,
     awareness_into,
     correlation_into,
@@ -41,9 +48,9 @@ from ea_controller.diagnostics import (
     D_THRUST_CAPPED,
 )
 
-# Gains vector (GeometricConfig.packed): K_p, K_v (world axes), K_R, K_Ω (body axes), max_thrust_fraction.
-G_POSITION, G_VELOCITY, G_ATTITUDE, G_RATE, G_MAX_THRUST_FRACTION = 0, 3, 6, 9, 12
-GEOMETRIC_GAINS_SIZE = 13
+# Gains vector (GeometricConfig.packed): K_p, K_v (world axes), K_R, K_Ω (body axes), max_thrust_fraction, in the
+# flatness law's layout (control_kernels.G_*).
+GEOMETRIC_GAINS_SIZE = GAINS_SIZE
 
 # Rotation workspace (FRAMES_SHAPE): R̂, R_ref (setpoint attitude), R_d (Lee's desired attitude), C = R̂ᵀ R_d.
 F_ATTITUDE, F_REFERENCE, F_DESIRED, F_RELATIVE = 0, 1, 2, 3
@@ -62,18 +69,9 @@ MATRICES_SHAPE = (3, 6, 6)
 
 @kernel
 def quaternion_rotation_into(w: float, x: float, y: float, z: float, rotation: np.ndarray) -> None:
-    """rotation = R(q) (body to world) of the quaternion (w, x, y, z), normalised first."""
+    """rotation = R(q) (body to world) of the quaternion (w, x, y, z), normalised first (ea_model's R(q))."""
     n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    rotation[0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    rotation[0, 1] = 2.0 * (x * y - w * z)
-    rotation[0, 2] = 2.0 * (x * z + w * y)
-    rotation[1, 0] = 2.0 * (x * y + w * z)
-    rotation[1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    rotation[1, 2] = 2.0 * (y * z - w * x)
-    rotation[2, 0] = 2.0 * (x * z - w * y)
-    rotation[2, 1] = 2.0 * (y * z + w * x)
-    rotation[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    quat_components_to_rotmat_into(w / n, x / n, y / n, z / n, rotation)
 
 
 @kernel

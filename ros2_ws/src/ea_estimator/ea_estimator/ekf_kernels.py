@@ -35,23 +35,25 @@ BLOCK_POSITION, BLOCK_VELOCITY, BLOCK_ATTITUDE, BLOCK_RATES = 0, 3, 6, 9
 
 @kernel
 def _matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """out = a @ b (square N x N)."""
-    for i in range(N):
-        for j in range(N):
+    """out = a @ b (square n x n, n = len(out): every filter's error-state size)."""
+    n = out.shape[0]
+    for i in range(n):
+        for j in range(n):
             total = 0.0
-            for m in range(N):
+            for m in range(n):
                 total += a[i, m] * b[m, j]
             out[i, j] = total
 
 
 @kernel
 def _sandwich(a: np.ndarray, p: np.ndarray, tmp: np.ndarray, out: np.ndarray) -> None:
-    """out = a @ p @ a.T (N x N), via tmp = a @ p."""
+    """out = a @ p @ a.T (square n x n), via tmp = a @ p."""
     _matmul(a, p, tmp)
-    for i in range(N):
-        for j in range(N):
+    n = out.shape[0]
+    for i in range(n):
+        for j in range(n):
             total = 0.0
-            for m in range(N):
+            for m in range(n):
                 total += tmp[i, m] * a[j, m]
             out[i, j] = total
 

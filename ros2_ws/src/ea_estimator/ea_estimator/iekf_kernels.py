@@ -30,6 +30,8 @@ from ea_estimator.ekf_kernels import (
     POSITION,
     REJECTED,
     VELOCITY,
+    _matmul,
+    _sandwich,
 )
 
 DIM = 9
@@ -229,29 +231,6 @@ def error_map_inverse_into(group: np.ndarray, out: np.ndarray) -> None:
         out[RHO + 0, 6 + j] = py * r2 - pz * r1
         out[RHO + 1, 6 + j] = pz * r0 - px * r2
         out[RHO + 2, 6 + j] = px * r1 - py * r0
-
-
-@kernel
-def _matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """out = a @ b (9x9)."""
-    for i in range(DIM):
-        for j in range(DIM):
-            total = 0.0
-            for m in range(DIM):
-                total += a[i, m] * b[m, j]
-            out[i, j] = total
-
-
-@kernel
-def _sandwich(a: np.ndarray, p: np.ndarray, tmp: np.ndarray, out: np.ndarray) -> None:
-    """out = a @ p @ aᵀ (9x9), via tmp = a @ p."""
-    _matmul(a, p, tmp)
-    for i in range(DIM):
-        for j in range(DIM):
-            total = 0.0
-            for m in range(DIM):
-                total += tmp[i, m] * a[j, m]
-            out[i, j] = total
 
 
 @kernel

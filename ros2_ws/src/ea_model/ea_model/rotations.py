@@ -71,7 +71,12 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 @kernel
 def quat_to_rotmat_into(q: np.ndarray, rotation: np.ndarray) -> None:
     """rotation = R(q) in SO(3) for a unit quaternion (body to inertial)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
+    quat_components_to_rotmat_into(q[0], q[1], q[2], q[3], rotation)
+
+
+@kernel
+def quat_components_to_rotmat_into(w: float, x: float, y: float, z: float, rotation: np.ndarray) -> None:
+    """rotation = R(q) in SO(3) for the unit quaternion q = (w, x, y, z) given as scalars (body to inertial)."""
     rotation[0, 0] = 1.0 - 2.0 * (y * y + z * z)
     rotation[0, 1] = 2.0 * (x * y - w * z)
     rotation[0, 2] = 2.0 * (x * z + w * y)
